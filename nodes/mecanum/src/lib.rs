@@ -1,0 +1,25 @@
+//! `omni-mecanum`: the robot model, pure math.
+//!
+//! * [`kinematics`]: seed eq. (2) and (4), body twist <-> four wheel speeds.
+//! * [`frames`]: seed eq. (3), world <-> body rotation.
+//! * [`se2`]: exact motion under a constant body twist, angle wrapping.
+//! * [`calibration`]: seed eq. (1), duty <-> wheel speed with a dead zone.
+//! * [`drive`]: body twist -> four MegaPi duties (saturation, quantisation, dead zone, wiring),
+//!   the one mapping the motor bridge and the simulator both use.
+//! * [`robot`]: `robot.toml`, loaded and validated.
+//! * [`config`]: TOML loading whose errors name the file, the key and the line (every config of
+//!   every node goes through it).
+
+pub mod calibration;
+pub mod config;
+pub mod drive;
+pub mod frames;
+pub mod kinematics;
+pub mod robot;
+pub mod se2;
+
+pub use calibration::{DeadZoneMode, WheelCalibration};
+pub use drive::{DriveError, DriveModel, DriveOutput, MotorWiring};
+pub use kinematics::Geometry;
+pub use robot::RobotConfig;
+pub use se2::{integrate_body_twist, wrap_angle};

@@ -1,0 +1,203 @@
+//! `robot.toml`: the robot's geometry, wheel calibration, wiring and safety limits.
+
+use omni_protocol::Wheel;
+use serde::{Deserialize, Serialize};
+
+use crate::calibration::{DeadZoneMode, MEGAPI_MAX_DUTY, WheelCalibration};
+use crate::config::{Invalid, Validate};
+use crate::drive::{DriveModel, MotorWiring};
+use crate::kinematics::Geometry;
+
+/// The seed's robot, as shipped in `configs/robot.toml`.
+pub const SEED_ROBOT_TOML: &str = include_str!("../../../configs/robot.toml");
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    pub geometry: Geometry,
+    #[serde(default)]
+    pub drive: DriveSettings,
+    pub wheels: Wheels,
+    #[serde(default)]
+    pub safety: Safety,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DriveSettings {
+    /// Largest |duty| ever sent, 1..=255.
+    pub max_duty: i16,
+    pub dead_zone_mode: DeadZoneMode,
+}
+
+impl Default for DriveSettings {
+    fn default() -> Self {
+        Self { max_duty: MEGAPI_MAX_DUTY, dead_zone_mode: DeadZoneMode::Boost }
+    }
+}
+
+/// Per wheel: where it is plugged in and how it responds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WheelConfig {
+    pub port: u8,
+    pub sign: i8,
+    pub gain_rad_s_per_duty: f64,
+    #[serde(default)]
+    pub dead_zone_duty: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Wheels {
+    pub fl: WheelConfig,
+    pub fr: WheelConfig,
+    pub rl: WheelConfig,
+    pub rr: WheelConfig,
+}
+
+impl Wheels {
+    /// Order fl, fr, rl, rr.
+    pub fn all(&self) -> [WheelConfig; 4] {
+        [self.fl, self.fr, self.rl, self.rr]
+    }
+}
+
+/// What the actuator nodes (bridge, simulator) enforce whatever they are told.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Safety {
+    /// Deadman: no command for this long -> all motors zero, seconds.
+    pub command_timeout_s: f64,
+    /// A twist faster than this is absurd and refused, m/s (on |(vx, vy)|).
+    pub max_speed_m_s: f64,
+    /// A turn faster than this is absurd and refused, rad/s.
+    pub max_wz_rad_s: f64,
+}
+
+impl Default for Safety {
+    fn default() -> Self {
+        Self { command_timeout_s: 0.3, max_speed_m_s: 1.5, max_wz_rad_s: 6.0 }
+    }
+}
+
+/// The MegaPi's motor ports (the encoder/DC ports 1-4 and 9-12 on its shields).
+pub const MEGAPI_MOTOR_PORTS: [u8; 8] = [1, 2, 3, 4, 9, 10, 11, 12];
+
+impl RobotConfig {
+    /// The built-in seed robot.
+    pub fn seed() -> RobotConfig {
+        crate::config::parse("<built-in robot.toml>", SEED_ROBOT_TOML)
+            .expect("the built-in robot.toml is valid (checked by a test)")
+    }
+
+    pub fn drive_model(&self) -> DriveModel {
+        let wheels = self.wheels.all();
+        DriveModel {
+            geometry: self.geometry,
+            calibration: wheels.map(|w| WheelCalibration {
+                gain_rad_s_per_duty: w.gain_rad_s_per_duty,
+                dead_zone_duty: w.dead_zone_duty,
+            }),
+            wiring: wheels.map(|w| MotorWiring { port: w.port, sign: w.sign }),
+            max_duty: self.drive.max_duty,
+            dead_zone_mode: self.drive.dead_zone_mode,
+        }
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Invalid::new(key, format!("must be a positive number, got {v}")))
+    }
+}
+
+impl Validate for RobotConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        positive("geometry.wheel_radius_m", self.geometry.wheel_radius_m)?;
+        positive("geometry.lx_plus_ly_m", self.geometry.lx_plus_ly_m)?;
+        if !(1..=MEGAPI_MAX_DUTY).contains(&self.drive.max_duty) {
+            return Err(Invalid::new(
+                "drive.max_duty",
+                format!("must be 1..={MEGAPI_MAX_DUTY}, got {}", self.drive.max_duty),
+            ));
+        }
+        let mut ports = Vec::new();
+        for (wheel, w) in Wheel::ALL.iter().zip(self.wheels.all()) {
+            let key = |k: &str| format!("wheels.{wheel}.{k}");
+            if !MEGAPI_MOTOR_PORTS.contains(&w.port) {
+                return Err(Invalid::new(
+                    key("port"),
+                    format!("{} is not a MegaPi motor port (1-4, 9-12)", w.port),
+                ));
+            }
+            if ports.contains(&w.port) {
+                return Err(Invalid::new(key("port"), format!("port {} is used by two wheels", w.port)));
+            }
+            ports.push(w.port);
+            if w.sign != 1 && w.sign != -1 {
+                return Err(Invalid::new(key("sign"), format!("must be 1 or -1, got {}", w.sign)));
+            }
+            positive(&key("gain_rad_s_per_duty"), w.gain_rad_s_per_duty)?;
+            if !(w.dead_zone_duty.is_finite()
+                && w.dead_zone_duty >= 0.0
+                && w.dead_zone_duty < f64::from(self.drive.max_duty))
+            {
+                return Err(Invalid::new(
+                    key("dead_zone_duty"),
+                    format!("must be 0 <= dead zone < max_duty, got {}", w.dead_zone_duty),
+                ));
+            }
+        }
+        positive("safety.command_timeout_s", self.safety.command_timeout_s)?;
+        positive("safety.max_speed_m_s", self.safety.max_speed_m_s)?;
+        positive("safety.max_wz_rad_s", self.safety.max_wz_rad_s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::parse;
+
+    #[test]
+    fn shipped_robot_is_the_seed() {
+        let robot = RobotConfig::seed();
+        assert_eq!(robot.geometry, Geometry::SEED);
+        for w in robot.wheels.all() {
+            assert_eq!(w.gain_rad_s_per_duty, 0.141124);
+            assert_eq!(w.dead_zone_duty, 0.0);
+        }
+        let m = robot.drive_model();
+        assert_eq!(m.wiring.map(|w| (w.port, w.sign)), [(3, -1), (2, 1), (11, -1), (10, 1)]);
+        assert_eq!(m.max_duty, 255);
+    }
+
+    fn with(find: &str, replace: &str) -> String {
+        assert!(SEED_ROBOT_TOML.contains(find), "{find}");
+        SEED_ROBOT_TOML.replacen(find, replace, 1)
+    }
+
+    fn error(text: &str) -> String {
+        parse::<RobotConfig>("robot.toml", text).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn errors_name_file_key_and_line() {
+        let bad_port = with("port = 2", "port = 5");
+        let line = bad_port.lines().position(|l| l.contains("port = 5")).unwrap() + 1;
+        assert_eq!(
+            error(&bad_port),
+            format!("robot.toml:{line}: wheels.fr.port: 5 is not a MegaPi motor port (1-4, 9-12)")
+        );
+        assert!(error(&with("port = 2", "port = 3")).contains("used by two wheels"));
+        assert!(error(&with("sign = 1", "sign = 2")).contains("wheels.fr.sign"));
+        assert!(error(&with("wheel_radius_m = 0.0305", "wheel_radius_m = -1.0")).contains("geometry.wheel_radius_m"));
+        assert!(error(&with("wheel_radius_m = 0.0305", "wheel_radius_m = inf")).contains("positive"));
+        let unknown = error(&with("\n[geometry]\n", "\n[geometry]\nwheel_radius = 1.0\n"));
+        assert!(unknown.contains("unknown field") && unknown.starts_with("robot.toml:"), "{unknown}");
+        assert!(error("[geometry\n").starts_with("robot.toml:1:"));
+    }
+}

@@ -1,0 +1,227 @@
+//! Key expressions: every key is `omni/<robot>/<topic>`.
+
+use std::fmt;
+use std::str::FromStr;
+
+use thiserror::Error;
+
+/// The first chunk of every Omni key.
+pub const PREFIX: &str = "omni";
+
+/// Why a robot name, node name or key was refused.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum KeyError {
+    #[error("{what} is empty")]
+    Empty { what: &'static str },
+    #[error("{what} {value:?} contains {ch:?}, which Zenoh key expressions reserve (no * $ # ? / or spaces)")]
+    ReservedChar { what: &'static str, value: String, ch: char },
+    #[error("{what} {value:?} is longer than {max} bytes")]
+    TooLong { what: &'static str, value: String, max: usize },
+    #[error("key {0:?} does not start with \"omni/<robot>/\"")]
+    NotOmni(String),
+    #[error("key {key:?}: unknown topic {topic:?} (known: {known})")]
+    UnknownTopic { key: String, topic: String, known: String },
+}
+
+const NAME_MAX: usize = 64;
+
+/// One key-expression chunk: non-empty, no wildcard or reserved characters.
+fn check_chunk(what: &'static str, value: &str) -> Result<(), KeyError> {
+    if value.is_empty() {
+        return Err(KeyError::Empty { what });
+    }
+    if value.len() > NAME_MAX {
+        return Err(KeyError::TooLong { what, value: value.to_owned(), max: NAME_MAX });
+    }
+    if let Some(ch) = value
+        .chars()
+        .find(|c| matches!(c, '*' | '$' | '#' | '?' | '/') || c.is_whitespace() || c.is_control())
+    {
+        return Err(KeyError::ReservedChar { what, value: value.to_owned(), ch });
+    }
+    Ok(())
+}
+
+/// A validated robot name: one key chunk.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct RobotName(String);
+
+impl RobotName {
+    pub fn new(name: &str) -> Result<Self, KeyError> {
+        check_chunk("robot name", name)?;
+        Ok(Self(name.to_owned()))
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// The key of `topic` for this robot.
+    pub fn key(&self, topic: Topic) -> Key {
+        Key { robot: self.clone(), topic }
+    }
+
+    /// `omni/<robot>/**`: everything this robot says.
+    pub fn all_keys(&self) -> String {
+        format!("{PREFIX}/{}/**", self.0)
+    }
+
+    /// `omni/<robot>/alive/<node>`: the liveliness token of a node.
+    pub fn alive_key(&self, node: &str) -> Result<String, KeyError> {
+        check_chunk("node name", node)?;
+        Ok(format!("{PREFIX}/{}/alive/{node}", self.0))
+    }
+
+    /// `omni/<robot>/alive/*`: matches every node's liveliness token.
+    pub fn alive_pattern(&self) -> String {
+        format!("{PREFIX}/{}/alive/*", self.0)
+    }
+}
+
+impl Default for RobotName {
+    fn default() -> Self {
+        Self("robot".to_owned())
+    }
+}
+
+impl FromStr for RobotName {
+    type Err = KeyError;
+    fn from_str(s: &str) -> Result<Self, KeyError> {
+        RobotName::new(s)
+    }
+}
+
+impl fmt::Display for RobotName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// Every data topic of DESIGN.md section 2. Each message type names its own
+/// ([`crate::Message::TOPIC`]), so a publisher cannot put a twist on the pose key by a typo.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Topic {
+    PlanGoal,
+    PlanStatus,
+    CmdTwist,
+    CmdEStop,
+    CmdWheelDuty,
+    StateWheels,
+    StatePose,
+    SimTruth,
+}
+
+impl Topic {
+    pub const ALL: [Topic; 8] = [
+        Topic::PlanGoal,
+        Topic::PlanStatus,
+        Topic::CmdTwist,
+        Topic::CmdEStop,
+        Topic::CmdWheelDuty,
+        Topic::StateWheels,
+        Topic::StatePose,
+        Topic::SimTruth,
+    ];
+
+    /// The key suffix after `omni/<robot>/`.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Topic::PlanGoal => "plan/goal",
+            Topic::PlanStatus => "plan/status",
+            Topic::CmdTwist => "cmd/twist",
+            Topic::CmdEStop => "cmd/estop",
+            Topic::CmdWheelDuty => "cmd/wheel_duty",
+            Topic::StateWheels => "state/wheels",
+            Topic::StatePose => "state/pose",
+            Topic::SimTruth => "sim/truth",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Topic> {
+        Topic::ALL.into_iter().find(|t| t.as_str() == s)
+    }
+}
+
+impl fmt::Display for Topic {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A full data key: `omni/<robot>/<topic>`.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct Key {
+    pub robot: RobotName,
+    pub topic: Topic,
+}
+
+impl fmt::Display for Key {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{PREFIX}/{}/{}", self.robot, self.topic)
+    }
+}
+
+impl FromStr for Key {
+    type Err = KeyError;
+    fn from_str(key: &str) -> Result<Key, KeyError> {
+        let rest = key
+            .strip_prefix(PREFIX)
+            .and_then(|r| r.strip_prefix('/'))
+            .ok_or_else(|| KeyError::NotOmni(key.to_owned()))?;
+        let (robot, topic) = rest.split_once('/').ok_or_else(|| KeyError::NotOmni(key.to_owned()))?;
+        let robot = RobotName::new(robot)?;
+        let topic = Topic::parse(topic).ok_or_else(|| KeyError::UnknownTopic {
+            key: key.to_owned(),
+            topic: topic.to_owned(),
+            known: Topic::ALL.map(Topic::as_str).join(", "),
+        })?;
+        Ok(Key { robot, topic })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn key_round_trip_for_every_topic() {
+        let robot = RobotName::new("rb5-01").unwrap();
+        for topic in Topic::ALL {
+            let key = robot.key(topic);
+            let text = key.to_string();
+            assert!(text.starts_with("omni/rb5-01/"));
+            assert_eq!(text.parse::<Key>().unwrap(), key);
+        }
+        assert_eq!(robot.key(Topic::CmdTwist).to_string(), "omni/rb5-01/cmd/twist");
+    }
+
+    #[test]
+    fn robot_names_follow_key_expression_rules() {
+        for bad in ["", "a/b", "a*", "$x", "a#", "what?", "two words", "**"] {
+            let err = RobotName::new(bad).unwrap_err();
+            assert!(err.to_string().contains("robot name"), "{bad:?}: {err}");
+        }
+        assert!(RobotName::new(&"x".repeat(65)).is_err());
+        assert!(RobotName::new("robot_2").is_ok());
+    }
+
+    #[test]
+    fn bad_keys_are_clear_errors() {
+        assert_eq!(
+            "ros/robot/cmd/twist".parse::<Key>().unwrap_err(),
+            KeyError::NotOmni("ros/robot/cmd/twist".into())
+        );
+        let err = "omni/robot/cmd/twst".parse::<Key>().unwrap_err().to_string();
+        assert!(err.contains("unknown topic \"cmd/twst\""), "{err}");
+        assert!(err.contains("cmd/twist"), "{err}");
+        assert!("omni//cmd/twist".parse::<Key>().is_err());
+    }
+
+    #[test]
+    fn alive_keys() {
+        let robot = RobotName::default();
+        assert_eq!(robot.alive_key("controller").unwrap(), "omni/robot/alive/controller");
+        assert!(robot.alive_key("a/b").is_err());
+        assert_eq!(robot.alive_pattern(), "omni/robot/alive/*");
+    }
+}

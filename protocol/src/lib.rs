@@ -1,0 +1,24 @@
+//! `omni-protocol`: the message schema every Omni node shares.
+//!
+//! * [`common`]: the building blocks (header, pose, twist, wheel order).
+//! * One module per direction of flow: [`plan`] (planner <-> controller), [`cmd`] (to the
+//!   actuators), [`state`] (from the robot and the estimator).
+//! * [`keys`]: the Zenoh key expressions `omni/<robot>/<topic>`.
+//! * [`codec`]: the one place that knows the byte format (version byte + bincode 2).
+//!
+//! No zenoh, no tokio: this crate is plain data, so any tool (or another language, see
+//! `WIRE.md`) can speak to Omni.
+
+pub mod cmd;
+pub mod codec;
+pub mod common;
+pub mod keys;
+pub mod plan;
+pub mod state;
+
+pub use cmd::{EStop, TwistCmd, WheelDutyCmd};
+pub use codec::{DecodeError, Message, decode, encode};
+pub use common::{Header, Pose2, Twist2, Wheel};
+pub use keys::{Key, KeyError, RobotName, Topic};
+pub use plan::{Goal, GoalState, GoalStatus, Hold, Tolerance};
+pub use state::{PoseEstimate, WheelState};

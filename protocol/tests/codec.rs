@@ -1,0 +1,216 @@
+//! Round trips, every decode error, and the byte dumps of WIRE.md.
+
+use omni_protocol::codec::{AnyMessage, DECODE_LIMIT_BYTES, check_encoding, parse_encoding};
+use omni_protocol::*;
+use proptest::prelude::*;
+
+fn header() -> impl Strategy<Value = Header> {
+    (any::<u64>(), any::<u64>()).prop_map(|(seq, stamp_ns)| Header { seq, stamp_ns })
+}
+fn finite() -> impl Strategy<Value = f64> {
+    -1e9f64..1e9
+}
+fn pose() -> impl Strategy<Value = Pose2> {
+    (finite(), finite(), finite()).prop_map(|(x, y, theta)| Pose2 { x, y, theta })
+}
+fn twist() -> impl Strategy<Value = Twist2> {
+    (finite(), finite(), finite()).prop_map(|(vx, vy, wz)| Twist2 { vx, vy, wz })
+}
+fn wheel() -> impl Strategy<Value = Wheel> {
+    prop::sample::select(Wheel::ALL.to_vec())
+}
+
+fn round_trip<T: Message + PartialEq + std::fmt::Debug>(msg: T) {
+    let bytes = encode(&msg);
+    assert_eq!(bytes[0], T::VERSION);
+    assert_eq!(decode::<T>(&bytes).unwrap(), msg);
+}
+
+proptest! {
+    #[test]
+    fn goal_round_trips(h in header(), id in any::<u32>(), pose in pose(), xy in 1e-6f64..10.0,
+                        th in 1e-6f64..3.0, last in any::<bool>()) {
+        round_trip(Goal { header: h, id, pose, tolerance: Tolerance { xy_m: xy, theta_rad: th }, last });
+    }
+
+    #[test]
+    fn goal_status_round_trips(h in header(), id in any::<u32>(), state in 0..3usize,
+                               hold in prop::option::of(0..4usize), d in finite(), e in finite()) {
+        let state = [GoalState::Active, GoalState::Reached, GoalState::Aborted][state];
+        let hold = hold.map(|i| [Hold::NoGoal, Hold::NoPose, Hold::StalePose, Hold::EStop][i]);
+        round_trip(GoalStatus { header: h, id, state, hold, distance: d, heading_error: e });
+    }
+
+    #[test]
+    fn twist_round_trips(h in header(), t in twist()) {
+        round_trip(TwistCmd { header: h, twist: t });
+    }
+
+    #[test]
+    fn estop_round_trips(h in header(), engaged in any::<bool>(), reason in ".{0,80}") {
+        round_trip(EStop::new(h, engaged, &reason));
+    }
+
+    #[test]
+    fn wheel_duty_round_trips(h in header(), wheel in wheel(), duty in -255i16..=255) {
+        round_trip(WheelDutyCmd { header: h, wheel, duty });
+    }
+
+    #[test]
+    fn wheel_state_round_trips(h in header(), omega in prop::array::uniform4(finite()),
+                               duty in prop::array::uniform4(-255i16..=255)) {
+        round_trip(WheelState { header: h, omega, duty });
+    }
+
+    #[test]
+    fn pose_estimate_round_trips(h in header(), p in pose(), t in twist()) {
+        round_trip(PoseEstimate { header: h, pose: p, twist: t });
+    }
+}
+
+fn twist_cmd() -> TwistCmd {
+    TwistCmd { header: Header::new(7, 1_000_000_000), twist: Twist2::new(0.25, -0.1, 0.5) }
+}
+
+fn wheel_state() -> WheelState {
+    WheelState {
+        header: Header::new(300, 42),
+        omega: [7.0562, -7.0562, 0.0, 28.2248],
+        duty: [50, -50, 0, 200],
+    }
+}
+
+#[test]
+fn every_decode_error_kind() {
+    let ok = encode(&twist_cmd());
+    assert_eq!(decode::<TwistCmd>(&[]), Err(DecodeError::Empty { ty: "omni.TwistCmd" }));
+
+    let mut v9 = ok.clone();
+    v9[0] = 9;
+    let err = decode::<TwistCmd>(&v9).unwrap_err();
+    assert_eq!(err, DecodeError::UnknownVersion { ty: "omni.TwistCmd", got: 9, expected: 1 });
+    assert!(err.to_string().contains("version 9") && err.to_string().contains("version 1"));
+
+    assert!(matches!(decode::<TwistCmd>(&ok[..ok.len() - 1]), Err(DecodeError::Truncated { .. })));
+
+    let mut long = ok.clone();
+    long.extend_from_slice(&[0, 0]);
+    assert_eq!(
+        decode::<TwistCmd>(&long),
+        Err(DecodeError::TrailingBytes { ty: "omni.TwistCmd", extra: 2 })
+    );
+
+    // An EStop whose reason claims 2^32 bytes: refused before any allocation.
+    let mut huge = vec![EStop::VERSION, 0, 0, 1];
+    huge.extend_from_slice(&[0xfc, 0xff, 0xff, 0xff, 0xff]);
+    assert_eq!(decode::<EStop>(&huge), Err(DecodeError::OverLimit { ty: "omni.EStop" }));
+
+    // GoalState tag 7 does not exist.
+    let mut status = encode(&GoalStatus {
+        header: Header::default(),
+        id: 0,
+        state: GoalState::Active,
+        hold: None,
+        distance: 0.0,
+        heading_error: 0.0,
+    });
+    status[4] = 7;
+    assert!(matches!(decode::<GoalStatus>(&status), Err(DecodeError::Malformed { .. })));
+
+    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        let mut t = twist_cmd();
+        t.twist.wz = bad;
+        let err = decode::<TwistCmd>(&encode(&t)).unwrap_err();
+        assert!(matches!(err, DecodeError::Invalid { .. }), "{err}");
+        assert!(err.to_string().contains("TwistCmd.twist.wz"), "{err}");
+    }
+    let mut g = Goal {
+        header: Header::default(),
+        id: 1,
+        pose: Pose2::new(f64::NAN, 0.0, 0.0),
+        tolerance: Tolerance { xy_m: 0.01, theta_rad: 0.01 },
+        last: false,
+    };
+    assert!(matches!(decode::<Goal>(&encode(&g)), Err(DecodeError::Invalid { .. })));
+    g.pose.x = 0.0;
+    g.tolerance.xy_m = 0.0;
+    assert!(matches!(decode::<Goal>(&encode(&g)), Err(DecodeError::Invalid { .. })));
+    let mut p = PoseEstimate { header: Header::default(), pose: Pose2::default(), twist: Twist2::ZERO };
+    p.pose.theta = f64::INFINITY;
+    assert!(matches!(decode::<PoseEstimate>(&encode(&p)), Err(DecodeError::Invalid { .. })));
+}
+
+#[test]
+fn encodings_name_type_and_version() {
+    assert_eq!(TwistCmd::ENCODING, "application/x-omni-bincode;omni.TwistCmd/1");
+    assert_eq!(parse_encoding(TwistCmd::ENCODING), Some(("omni.TwistCmd", 1)));
+    assert_eq!(parse_encoding("text/plain"), None);
+    let err = check_encoding::<TwistCmd>(PoseEstimate::ENCODING).unwrap_err().to_string();
+    assert!(err.contains("omni.TwistCmd/1") && err.contains("omni.PoseEstimate/1"), "{err}");
+    assert!(check_encoding::<TwistCmd>(TwistCmd::ENCODING).is_ok());
+}
+
+#[test]
+fn any_message_decodes_by_encoding() {
+    let bytes = encode(&twist_cmd());
+    let any = AnyMessage::decode(TwistCmd::ENCODING, &bytes).unwrap();
+    assert_eq!(any, AnyMessage::TwistCmd(twist_cmd()));
+    assert_eq!(any.type_name(), "omni.TwistCmd");
+    assert!(AnyMessage::decode("application/x-omni-bincode;omni.Nope/1", &bytes).is_err());
+    assert!(AnyMessage::decode(PoseEstimate::ENCODING, &bytes).is_err());
+}
+
+#[test]
+fn each_type_has_its_own_topic() {
+    let topics = [
+        Goal::TOPIC,
+        GoalStatus::TOPIC,
+        TwistCmd::TOPIC,
+        EStop::TOPIC,
+        WheelDutyCmd::TOPIC,
+        WheelState::TOPIC,
+        PoseEstimate::TOPIC,
+    ];
+    assert_eq!(TwistCmd::TOPIC.as_str(), "cmd/twist");
+    let mut unique = topics.to_vec();
+    unique.sort();
+    unique.dedup();
+    assert_eq!(unique.len(), topics.len());
+}
+
+/// The hex dump under `<!-- dump:NAME -->` in WIRE.md, as bytes.
+fn wire_dump(name: &str) -> Vec<u8> {
+    let doc = include_str!("../WIRE.md");
+    let marker = format!("<!-- dump:{name} -->");
+    let start = doc.find(&marker).unwrap_or_else(|| panic!("WIRE.md has no {marker}"));
+    let block = &doc[start..];
+    let open = block.find("```text").expect("dump fence") + "```text".len();
+    let close = open + block[open..].find("```").expect("closing fence");
+    block[open..close]
+        .lines()
+        .filter_map(|line| line.split('|').next())
+        .flat_map(|hex| hex.split_whitespace().map(str::to_owned).collect::<Vec<_>>())
+        .map(|b| u8::from_str_radix(&b, 16).unwrap_or_else(|_| panic!("bad hex byte {b:?}")))
+        .collect()
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect::<Vec<_>>().join(" ")
+}
+
+#[test]
+fn wire_md_twist_cmd_dump_is_exact() {
+    let bytes = encode(&twist_cmd());
+    assert_eq!(hex(&wire_dump("TwistCmd")), hex(&bytes));
+}
+
+#[test]
+fn wire_md_wheel_state_dump_is_exact() {
+    let bytes = encode(&wheel_state());
+    assert_eq!(hex(&wire_dump("WheelState")), hex(&bytes));
+}
+
+#[test]
+fn decode_limit_is_small() {
+    const { assert!(DECODE_LIMIT_BYTES <= 4096) };
+}
