@@ -65,7 +65,11 @@ pub struct WheelDutyCmd {
 impl WheelDutyCmd {
     pub(crate) fn check(&self) -> Result<(), InvalidValue> {
         if !(-255..=255).contains(&self.duty) {
-            return Err(InvalidValue { what: "WheelDutyCmd", field: "duty", value: self.duty as f64 });
+            return Err(InvalidValue {
+                what: "WheelDutyCmd",
+                field: "duty",
+                value: self.duty as f64,
+            });
         }
         Ok(())
     }

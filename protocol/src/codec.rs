@@ -172,13 +172,34 @@ macro_rules! with_message_type {
     ($name:expr, |$T:ident| $body:expr, $otherwise:expr) => {{
         use $crate::codec::Message as _;
         match $name {
-            n if n == <$crate::Goal>::TYPE_NAME => { type $T = $crate::Goal; $body }
-            n if n == <$crate::GoalStatus>::TYPE_NAME => { type $T = $crate::GoalStatus; $body }
-            n if n == <$crate::TwistCmd>::TYPE_NAME => { type $T = $crate::TwistCmd; $body }
-            n if n == <$crate::EStop>::TYPE_NAME => { type $T = $crate::EStop; $body }
-            n if n == <$crate::WheelDutyCmd>::TYPE_NAME => { type $T = $crate::WheelDutyCmd; $body }
-            n if n == <$crate::WheelState>::TYPE_NAME => { type $T = $crate::WheelState; $body }
-            n if n == <$crate::PoseEstimate>::TYPE_NAME => { type $T = $crate::PoseEstimate; $body }
+            n if n == <$crate::Goal>::TYPE_NAME => {
+                type $T = $crate::Goal;
+                $body
+            }
+            n if n == <$crate::GoalStatus>::TYPE_NAME => {
+                type $T = $crate::GoalStatus;
+                $body
+            }
+            n if n == <$crate::TwistCmd>::TYPE_NAME => {
+                type $T = $crate::TwistCmd;
+                $body
+            }
+            n if n == <$crate::EStop>::TYPE_NAME => {
+                type $T = $crate::EStop;
+                $body
+            }
+            n if n == <$crate::WheelDutyCmd>::TYPE_NAME => {
+                type $T = $crate::WheelDutyCmd;
+                $body
+            }
+            n if n == <$crate::WheelState>::TYPE_NAME => {
+                type $T = $crate::WheelState;
+                $body
+            }
+            n if n == <$crate::PoseEstimate>::TYPE_NAME => {
+                type $T = $crate::PoseEstimate;
+                $body
+            }
             _ => $otherwise,
         }
     }};

@@ -87,12 +87,8 @@ pub enum Wheel {
 }
 
 impl Wheel {
-    pub const ALL: [Wheel; 4] = [
-        Wheel::FrontLeft,
-        Wheel::FrontRight,
-        Wheel::RearLeft,
-        Wheel::RearRight,
-    ];
+    pub const ALL: [Wheel; 4] =
+        [Wheel::FrontLeft, Wheel::FrontRight, Wheel::RearLeft, Wheel::RearRight];
 
     /// Position in every `[T; 4]`.
     pub const fn index(self) -> usize {
@@ -121,9 +117,5 @@ impl std::fmt::Display for Wheel {
 }
 
 pub(crate) fn finite(what: &'static str, field: &'static str, v: f64) -> Result<(), InvalidValue> {
-    if v.is_finite() {
-        Ok(())
-    } else {
-        Err(InvalidValue { what, field, value: v })
-    }
+    if v.is_finite() { Ok(()) } else { Err(InvalidValue { what, field, value: v }) }
 }

@@ -13,7 +13,9 @@ pub const PREFIX: &str = "omni";
 pub enum KeyError {
     #[error("{what} is empty")]
     Empty { what: &'static str },
-    #[error("{what} {value:?} contains {ch:?}, which Zenoh key expressions reserve (no * $ # ? / or spaces)")]
+    #[error(
+        "{what} {value:?} contains {ch:?}, which Zenoh key expressions reserve (no * $ # ? / or spaces)"
+    )]
     ReservedChar { what: &'static str, value: String, ch: char },
     #[error("{what} {value:?} is longer than {max} bytes")]
     TooLong { what: &'static str, value: String, max: usize },
@@ -168,7 +170,8 @@ impl FromStr for Key {
             .strip_prefix(PREFIX)
             .and_then(|r| r.strip_prefix('/'))
             .ok_or_else(|| KeyError::NotOmni(key.to_owned()))?;
-        let (robot, topic) = rest.split_once('/').ok_or_else(|| KeyError::NotOmni(key.to_owned()))?;
+        let (robot, topic) =
+            rest.split_once('/').ok_or_else(|| KeyError::NotOmni(key.to_owned()))?;
         let robot = RobotName::new(robot)?;
         let topic = Topic::parse(topic).ok_or_else(|| KeyError::UnknownTopic {
             key: key.to_owned(),

@@ -22,7 +22,11 @@ impl Tolerance {
             return Err(InvalidValue { what: "Tolerance", field: "xy_m", value: self.xy_m });
         }
         if self.theta_rad <= 0.0 {
-            return Err(InvalidValue { what: "Tolerance", field: "theta_rad", value: self.theta_rad });
+            return Err(InvalidValue {
+                what: "Tolerance",
+                field: "theta_rad",
+                value: self.theta_rad,
+            });
         }
         Ok(())
     }

@@ -43,4 +43,3 @@ impl PoseEstimate {
         self.twist.check("PoseEstimate.twist")
     }
 }
-

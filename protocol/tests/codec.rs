@@ -135,7 +135,8 @@ fn every_decode_error_kind() {
     g.pose.x = 0.0;
     g.tolerance.xy_m = 0.0;
     assert!(matches!(decode::<Goal>(&encode(&g)), Err(DecodeError::Invalid { .. })));
-    let mut p = PoseEstimate { header: Header::default(), pose: Pose2::default(), twist: Twist2::ZERO };
+    let mut p =
+        PoseEstimate { header: Header::default(), pose: Pose2::default(), twist: Twist2::ZERO };
     p.pose.theta = f64::INFINITY;
     assert!(matches!(decode::<PoseEstimate>(&encode(&p)), Err(DecodeError::Invalid { .. })));
 }

@@ -67,7 +67,8 @@ impl WheelCalibration {
 mod tests {
     use super::*;
 
-    const CAL: WheelCalibration = WheelCalibration { gain_rad_s_per_duty: 0.14, dead_zone_duty: 30.0 };
+    const CAL: WheelCalibration =
+        WheelCalibration { gain_rad_s_per_duty: 0.14, dead_zone_duty: 30.0 };
 
     #[test]
     fn dead_zone_is_strict() {

@@ -137,7 +137,10 @@ pub fn line_of_key(text: &str, key: &str) -> Option<usize> {
 }
 
 fn unquote_path(p: &str) -> String {
-    p.split('.').map(|c| c.trim().trim_matches('"').trim_matches('\'')).collect::<Vec<_>>().join(".")
+    p.split('.')
+        .map(|c| c.trim().trim_matches('"').trim_matches('\''))
+        .collect::<Vec<_>>()
+        .join(".")
 }
 
 #[cfg(test)]

@@ -64,10 +64,12 @@ impl DriveModel {
             wanted[i] = self.calibration[i].duty_for(omega[i]);
         }
         let peak = wanted.iter().fold(0.0f64, |m, d| m.max(d.abs()));
-        let scale = if peak > f64::from(self.max_duty) { f64::from(self.max_duty) / peak } else { 1.0 };
+        let scale =
+            if peak > f64::from(self.max_duty) { f64::from(self.max_duty) / peak } else { 1.0 };
         let mut duty = [0i16; 4];
         for i in 0..4 {
-            duty[i] = self.calibration[i].quantise(wanted[i] * scale, self.dead_zone_mode, self.max_duty);
+            duty[i] =
+                self.calibration[i].quantise(wanted[i] * scale, self.dead_zone_mode, self.max_duty);
         }
         Ok(DriveOutput { duty, omega: self.omega_of(duty), scale })
     }
@@ -97,7 +99,8 @@ mod tests {
     fn model(dead_zone: f64) -> DriveModel {
         DriveModel {
             geometry: Geometry::SEED,
-            calibration: [WheelCalibration { dead_zone_duty: dead_zone, ..WheelCalibration::SEED }; 4],
+            calibration: [WheelCalibration { dead_zone_duty: dead_zone, ..WheelCalibration::SEED };
+                4],
             wiring: [
                 MotorWiring { port: 3, sign: -1 },
                 MotorWiring { port: 2, sign: 1 },

@@ -16,10 +16,12 @@ pub mod drive;
 pub mod frames;
 pub mod kinematics;
 pub mod robot;
+pub mod safety;
 pub mod se2;
 
 pub use calibration::{DeadZoneMode, WheelCalibration};
 pub use drive::{DriveError, DriveModel, DriveOutput, MotorWiring};
 pub use kinematics::Geometry;
-pub use robot::RobotConfig;
+pub use robot::{RobotConfig, Safety};
+pub use safety::{GateError, GateState, SafetyGate};
 pub use se2::{integrate_body_twist, wrap_angle};

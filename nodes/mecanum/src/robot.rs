@@ -134,7 +134,10 @@ impl Validate for RobotConfig {
                 ));
             }
             if ports.contains(&w.port) {
-                return Err(Invalid::new(key("port"), format!("port {} is used by two wheels", w.port)));
+                return Err(Invalid::new(
+                    key("port"),
+                    format!("port {} is used by two wheels", w.port),
+                ));
             }
             ports.push(w.port);
             if w.sign != 1 && w.sign != -1 {
@@ -194,10 +197,18 @@ mod tests {
         );
         assert!(error(&with("port = 2", "port = 3")).contains("used by two wheels"));
         assert!(error(&with("sign = 1", "sign = 2")).contains("wheels.fr.sign"));
-        assert!(error(&with("wheel_radius_m = 0.0305", "wheel_radius_m = -1.0")).contains("geometry.wheel_radius_m"));
-        assert!(error(&with("wheel_radius_m = 0.0305", "wheel_radius_m = inf")).contains("positive"));
+        assert!(
+            error(&with("wheel_radius_m = 0.0305", "wheel_radius_m = -1.0"))
+                .contains("geometry.wheel_radius_m")
+        );
+        assert!(
+            error(&with("wheel_radius_m = 0.0305", "wheel_radius_m = inf")).contains("positive")
+        );
         let unknown = error(&with("\n[geometry]\n", "\n[geometry]\nwheel_radius = 1.0\n"));
-        assert!(unknown.contains("unknown field") && unknown.starts_with("robot.toml:"), "{unknown}");
+        assert!(
+            unknown.contains("unknown field") && unknown.starts_with("robot.toml:"),
+            "{unknown}"
+        );
         assert!(error("[geometry\n").starts_with("robot.toml:1:"));
     }
 }

@@ -1,0 +1,15 @@
+//! Placeholder: being written.
+
+#[derive(Debug, clap::Args)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("not implemented yet")
+}
+
+#[derive(Debug, clap::Args)]
+pub struct EstopArgs {}
+
+pub fn run_estop(_args: EstopArgs) -> anyhow::Result<()> {
+    anyhow::bail!("not implemented yet")
+}
