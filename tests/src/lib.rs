@@ -1,1 +1,253 @@
+//! Test support for end-to-end tests: the real `omni` binary, real processes, real Zenoh on
+//! loopback.
+//!
+//! * [`omni_bin`] builds the binary once per test run (a test in another package gets no
+//!   `CARGO_BIN_EXE_omni`), with the same cargo and profile as the tests.
+//! * [`Stack`] picks a free port and a unique robot name, starts a router, and spawns nodes as
+//!   children that are killed on every path (drop), with their logs kept in files and printed
+//!   when a test fails.
+//! * [`eventually`] polls a condition with a deadline instead of sleeping.
 
+use std::fs::File;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+pub use omni_protocol::RobotName;
+
+/// The workspace root.
+pub fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ sits in the workspace").to_owned()
+}
+
+/// The path of a freshly built `omni` binary (built once per process).
+pub fn omni_bin() -> &'static Path {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let out = Command::new(cargo)
+            .args(["build", "-p", "omni", "--bin", "omni", "--message-format=json-render-diagnostics"])
+            .current_dir(workspace())
+            .stderr(Stdio::inherit())
+            .output()
+            .expect("cannot run cargo to build omni");
+        assert!(out.status.success(), "building omni failed");
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .filter(|v| v["reason"] == "compiler-artifact" && v["target"]["name"] == "omni")
+            .find_map(|v| v["executable"].as_str().map(PathBuf::from))
+            .expect("cargo reported no omni executable")
+    })
+}
+
+/// A TCP port nobody listens on right now.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("cannot find a free port")
+}
+
+/// A robot name no other test in any process uses.
+pub fn unique_robot(prefix: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    format!("{prefix}-{}-{}", std::process::id(), N.fetch_add(1, Ordering::Relaxed))
+}
+
+/// Polls `f` every 10 ms until it holds; panics with `what` after `timeout`.
+pub fn eventually(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
+    let deadline = Instant::now() + timeout;
+    while !f() {
+        assert!(Instant::now() < deadline, "timed out after {timeout:?} waiting for {what}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// A child `omni` process, killed (SIGKILL) and reaped when dropped.
+pub struct Proc {
+    pub name: String,
+    child: Child,
+    log: PathBuf,
+}
+
+impl Proc {
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Sends a signal (e.g. `libc::SIGTERM`, `libc::SIGKILL`).
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our own child's pid has no memory-safety preconditions.
+        unsafe {
+            libc::kill(self.child.id() as i32, sig);
+        }
+    }
+
+    /// `kill -9`, and reap.
+    pub fn kill9(&mut self) {
+        self.signal(libc::SIGKILL);
+        let _ = self.child.wait();
+    }
+
+    /// Waits for the process to exit on its own; `None` on timeout.
+    pub fn wait_exit(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return Some(status);
+            }
+            if Instant::now() >= deadline {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    pub fn is_running(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+
+    /// The process's combined output so far.
+    pub fn log(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.signal(libc::SIGKILL);
+        let _ = self.child.wait();
+        if std::thread::panicking() {
+            let log = self.log();
+            let tail: Vec<&str> = log.lines().rev().take(40).collect();
+            eprintln!("----- last lines of {} ({}) -----", self.name, self.log.display());
+            for line in tail.iter().rev() {
+                eprintln!("{line}");
+            }
+        }
+    }
+}
+
+/// Spawns `omni ARGS...` with its output in a log file.
+pub fn spawn(name: &str, args: &[&str], env: &[(&str, &str)]) -> Proc {
+    let dir = workspace().join("target").join("omni-tests");
+    std::fs::create_dir_all(&dir).expect("cannot create target/omni-tests");
+    static N: AtomicU32 = AtomicU32::new(0);
+    let log = dir.join(format!("{}-{}-{name}.log", std::process::id(), N.fetch_add(1, Ordering::Relaxed)));
+    let file = File::create(&log).expect("cannot create a log file");
+    let err = file.try_clone().expect("cannot clone the log file");
+    let mut cmd = Command::new(omni_bin());
+    cmd.args(args)
+        .current_dir(workspace())
+        .stdin(Stdio::null())
+        .stdout(file)
+        .stderr(err)
+        .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()));
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let child = cmd.spawn().unwrap_or_else(|e| panic!("cannot spawn omni {args:?}: {e}"));
+    Proc { name: name.to_owned(), child, log }
+}
+
+/// Runs `omni ARGS...` to completion, returning (exit code, stdout, stderr).
+pub fn run(args: &[&str], timeout: Duration) -> (Option<i32>, String, String) {
+    let mut child = Command::new(omni_bin())
+        .args(args)
+        .current_dir(workspace())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("cannot spawn omni");
+    let mut stdout = child.stdout.take().expect("piped stdout");
+    let mut stderr = child.stderr.take().expect("piped stderr");
+    let out = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = std::io::Read::read_to_string(&mut stdout, &mut s);
+        s
+    });
+    let err = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = std::io::Read::read_to_string(&mut stderr, &mut s);
+        s
+    });
+    let deadline = Instant::now() + timeout;
+    let status = loop {
+        if let Ok(Some(status)) = child.try_wait() {
+            break Some(status);
+        }
+        if Instant::now() >= deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let code = status.and_then(|s| s.code());
+    (code, out.join().unwrap_or_default(), err.join().unwrap_or_default())
+}
+
+/// A router on a free port and a unique robot: everything a test needs to run nodes.
+pub struct Stack {
+    pub port: u16,
+    pub robot: String,
+    pub router: Proc,
+    pub procs: Vec<Proc>,
+}
+
+impl Stack {
+    pub fn new(prefix: &str) -> Stack {
+        let port = free_port();
+        let robot = unique_robot(prefix);
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let router = spawn("router", &["router", "--listen", &endpoint], &[]);
+        Stack { port, robot, router, procs: Vec::new() }
+    }
+
+    pub fn endpoint(&self) -> String {
+        format!("tcp/127.0.0.1:{}", self.port)
+    }
+
+    /// `--robot R --connect tcp/127.0.0.1:P`, to append to a node's arguments.
+    pub fn common_args(&self) -> Vec<String> {
+        vec!["--robot".into(), self.robot.clone(), "--connect".into(), self.endpoint()]
+    }
+
+    /// Spawns `omni <subcommand> ARGS... --robot R --connect ...` and keeps it in the stack.
+    pub fn node(&mut self, subcommand: &str, args: &[&str]) -> &mut Proc {
+        self.node_env(subcommand, args, &[])
+    }
+
+    pub fn node_env(&mut self, subcommand: &str, args: &[&str], env: &[(&str, &str)]) -> &mut Proc {
+        let common = self.common_args();
+        let mut all: Vec<&str> = vec![subcommand];
+        all.extend_from_slice(args);
+        all.extend(common.iter().map(String::as_str));
+        let p = spawn(subcommand, &all, env);
+        self.procs.push(p);
+        self.procs.last_mut().expect("just pushed")
+    }
+
+    /// The running process of a node by subcommand name (the newest one).
+    pub fn proc(&mut self, name: &str) -> Option<&mut Proc> {
+        self.procs.iter_mut().rev().find(|p| p.name == name)
+    }
+
+    /// Zenoh client args for an in-test session on this stack.
+    pub fn client_args(&self) -> omni_runtime::CommonArgs {
+        omni_runtime::CommonArgs {
+            robot: RobotName::new(&self.robot).expect("unique_robot names are valid"),
+            zenoh: omni_runtime::ZenohArgs { connect: vec![self.endpoint()], ..Default::default() },
+        }
+    }
+}
+
+/// Reads a child's log lines as they come (for tests that follow progress).
+pub fn lines_of(path: &Path) -> Vec<String> {
+    File::open(path).map(|f| BufReader::new(f).lines().map_while(Result::ok).collect()).unwrap_or_default()
+}

@@ -1,1 +1,35 @@
+//! `omni-runtime`: the Zenoh shell every Omni node shares.
+//!
+//! * [`args`]: `--robot`, `--zenoh FILE`, `--connect`, `--listen`, `--mode` (flattened into
+//!   every node's command line).
+//! * [`session`]: a Zenoh session from those arguments, loopback by default, no multicast.
+//! * [`Node`]: a session + the robot's name + a liveliness token + typed publishers and
+//!   subscribers ([`pubsub`]) whose message type fixes key, encoding and codec.
+//! * [`clock`], [`shutdown`], [`logging`]: monotonic time for the cores, SIGINT/SIGTERM,
+//!   `tracing` with `RUST_LOG`.
 
+pub mod args;
+pub mod clock;
+pub mod liveliness;
+pub mod logging;
+mod node;
+pub mod pubsub;
+pub mod session;
+pub mod shutdown;
+
+pub use args::{CommonArgs, Mode, ZenohArgs};
+pub use clock::Clock;
+pub use node::Node;
+pub use pubsub::{Latest, Publisher, Received, Subscriber, SubscriberStats};
+pub use shutdown::shutdown_signal;
+
+/// Runs an async node on the multi-thread tokio runtime Zenoh needs (a current-thread runtime
+/// panics inside `zenoh::open`). Two workers: the nodes are small.
+pub fn block_on<F: std::future::Future>(fut: F) -> anyhow::Result<F::Output> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| anyhow::anyhow!("cannot start the tokio runtime: {e}"))?;
+    Ok(rt.block_on(fut))
+}

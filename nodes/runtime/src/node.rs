@@ -1,0 +1,104 @@
+//! A running node: session, robot, liveliness token, typed endpoints.
+
+use std::time::Duration;
+
+use anyhow::{Result, anyhow};
+use omni_protocol::RobotName;
+use omni_protocol::codec::Message;
+use tracing::info;
+
+use crate::args::CommonArgs;
+use crate::clock::Clock;
+use crate::liveliness;
+use crate::pubsub::{Latest, Publisher, Subscriber};
+use crate::session;
+
+pub struct Node {
+    name: String,
+    robot: RobotName,
+    session: zenoh::Session,
+    clock: Clock,
+    _alive: zenoh::liveliness::LivelinessToken,
+}
+
+impl Node {
+    /// Opens the session and declares `omni/<robot>/alive/<name>`.
+    pub async fn start(name: &str, args: &CommonArgs) -> Result<Node> {
+        let alive_key = args.robot.alive_key(name)?;
+        let session = session::open(&args.zenoh).await?;
+        let alive = session
+            .liveliness()
+            .declare_token(alive_key.clone())
+            .await
+            .map_err(|e| anyhow!("cannot declare liveliness {alive_key}: {e}"))?;
+        info!(node = name, robot = %args.robot, "started");
+        Ok(Node {
+            name: name.to_owned(),
+            robot: args.robot.clone(),
+            session,
+            clock: Clock::new(),
+            _alive: alive,
+        })
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    pub fn robot(&self) -> &RobotName {
+        &self.robot
+    }
+
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
+    pub fn clock(&self) -> &Clock {
+        &self.clock
+    }
+
+    /// A publisher of `T` on this robot's topic for `T`.
+    pub async fn publisher<T: Message>(&self) -> Result<Publisher<T>> {
+        Publisher::declare(&self.session, self.robot.key(T::TOPIC), self.clock).await
+    }
+
+    /// Every sample of `T` in order.
+    pub async fn subscriber<T: Message>(&self) -> Result<Subscriber<T>> {
+        Subscriber::declare(&self.session, self.robot.key(T::TOPIC)).await
+    }
+
+    /// Only the newest sample of `T`.
+    pub async fn latest<T: Message>(&self) -> Result<Latest<T>> {
+        Latest::declare(&self.session, self.robot.key(T::TOPIC)).await
+    }
+
+    /// `T` on an explicit topic of this robot (e.g. a `PoseEstimate` on `sim/truth`).
+    pub async fn publisher_on<T: Message>(
+        &self,
+        topic: omni_protocol::Topic,
+    ) -> Result<Publisher<T>> {
+        Publisher::declare(&self.session, self.robot.key(topic), self.clock).await
+    }
+
+    pub async fn latest_on<T: Message>(&self, topic: omni_protocol::Topic) -> Result<Latest<T>> {
+        Latest::declare(&self.session, self.robot.key(topic)).await
+    }
+
+    pub async fn subscriber_on<T: Message>(
+        &self,
+        topic: omni_protocol::Topic,
+    ) -> Result<Subscriber<T>> {
+        Subscriber::declare(&self.session, self.robot.key(topic)).await
+    }
+
+    /// Waits until every node in `names` of this robot is alive.
+    pub async fn wait_for(&self, names: &[&str], timeout: Duration) -> Result<()> {
+        liveliness::wait_for(&self.session, &self.robot, names, timeout).await
+    }
+
+    /// Closes the session (undeclaring everything), logging the stop.
+    pub async fn close(self, why: &str) {
+        info!(node = %self.name, why, "stopped");
+        let _ = self.session.close().await;
+    }
+}

@@ -1,0 +1,133 @@
+//! A real router and real clients on loopback: typed pub/sub, garbage dropped and counted,
+//! latest-only subscribers, liveliness.
+
+use std::time::{Duration, Instant};
+
+use omni_protocol::{Header, Message, PoseEstimate, RobotName, Twist2, TwistCmd, encode};
+use omni_runtime::{CommonArgs, Mode, Node, ZenohArgs};
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+async fn router(port: u16) -> zenoh::Session {
+    let args = ZenohArgs {
+        mode: Some(Mode::Router),
+        listen: vec![format!("tcp/127.0.0.1:{port}")],
+        ..Default::default()
+    };
+    omni_runtime::session::open(&args).await.unwrap()
+}
+
+fn client(port: u16, robot: &str) -> CommonArgs {
+    CommonArgs {
+        robot: RobotName::new(robot).unwrap(),
+        zenoh: ZenohArgs { connect: vec![format!("tcp/127.0.0.1:{port}")], ..Default::default() },
+    }
+}
+
+async fn eventually(what: &str, mut f: impl FnMut() -> bool) {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !f() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
+fn twist(vx: f64) -> TwistCmd {
+    TwistCmd { header: Header::default(), twist: Twist2::new(vx, 0.0, 0.0) }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn typed_pubsub_drops_garbage_and_keeps_only_the_newest_command() {
+    let port = free_port();
+    let _router = router(port).await;
+    let a = Node::start("a", &client(port, "rt1")).await.unwrap();
+    let b = Node::start("b", &client(port, "rt1")).await.unwrap();
+    a.wait_for(&["a", "b"], Duration::from_secs(10)).await.unwrap();
+
+    let mut fifo = b.subscriber::<TwistCmd>().await.unwrap();
+    let mut latest = b.latest::<TwistCmd>().await.unwrap();
+    let publisher = a.publisher::<TwistCmd>().await.unwrap();
+    assert_eq!(publisher.key().to_string(), "omni/rt1/cmd/twist");
+
+    // Wait for the subscription to reach the publisher's side, then send a burst.
+    let probe = std::sync::Arc::clone(fifo.stats());
+    let mut n = 0.0;
+    while probe.received() == 0 {
+        publisher.put(twist(n)).await.unwrap();
+        n += 1.0;
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        assert!(n < 500.0, "subscription never matched");
+    }
+    while fifo.try_recv().is_some() {}
+    for i in 0..10 {
+        publisher.put(twist(100.0 + f64::from(i))).await.unwrap();
+    }
+    let mut got = Vec::new();
+    while got.len() < 10 {
+        let r = tokio::time::timeout(Duration::from_secs(5), fifo.recv()).await.unwrap().unwrap();
+        got.push(r.msg);
+    }
+    assert_eq!(
+        got.iter().map(|m| m.twist.vx).collect::<Vec<_>>(),
+        (0..10).map(|i| 100.0 + f64::from(i)).collect::<Vec<_>>()
+    );
+    // Headers are stamped in order by the publisher.
+    assert!(got.windows(2).all(|w| w[1].header.seq == w[0].header.seq + 1));
+    // The latest-only subscriber holds just the newest.
+    eventually("latest twist", || latest.peek().is_some_and(|r| r.msg.twist.vx == 109.0)).await;
+    assert_eq!(latest.take_new().unwrap().msg.twist.vx, 109.0);
+    assert!(latest.take_new().is_none());
+
+    // Garbage, a pose on the twist key, and a NaN twist: all dropped and counted.
+    let raw = a.session();
+    let key = "omni/rt1/cmd/twist";
+    raw.put(key, vec![1u8, 2, 3]).encoding(TwistCmd::ENCODING).await.unwrap();
+    raw.put(
+        key,
+        encode(&PoseEstimate {
+            header: Header::default(),
+            pose: Default::default(),
+            twist: Twist2::ZERO,
+        }),
+    )
+    .encoding(PoseEstimate::ENCODING)
+    .await
+    .unwrap();
+    let mut nan = twist(0.0);
+    nan.twist.wz = f64::NAN;
+    raw.put(key, encode(&nan)).encoding(TwistCmd::ENCODING).await.unwrap();
+    let stats = std::sync::Arc::clone(fifo.stats());
+    eventually("three undecodable samples", || stats.undecodable() == 3).await;
+    assert!(fifo.try_recv().is_none(), "nothing undecodable is passed on");
+    assert!(latest.take_new().is_none());
+
+    b.close("test").await;
+    a.close("test").await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn robots_do_not_hear_each_other_and_liveliness_reports_missing_nodes() {
+    let port = free_port();
+    let _router = router(port).await;
+    let one = Node::start("controller", &client(port, "one")).await.unwrap();
+    let two = Node::start("controller", &client(port, "two")).await.unwrap();
+    let err =
+        one.wait_for(&["controller", "planner"], Duration::from_millis(300)).await.unwrap_err();
+    assert!(err.to_string().contains("planner"), "{err}");
+    let live = omni_runtime::liveliness::alive(one.session(), &RobotName::new("two").unwrap())
+        .await
+        .unwrap();
+    assert_eq!(live.into_iter().collect::<Vec<_>>(), vec!["controller".to_string()]);
+
+    let sub = two.subscriber::<TwistCmd>().await.unwrap();
+    let publisher = one.publisher::<TwistCmd>().await.unwrap();
+    for _ in 0..20 {
+        publisher.put(twist(1.0)).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    assert_eq!(sub.stats().received(), 0);
+    one.close("test").await;
+    two.close("test").await;
+}
