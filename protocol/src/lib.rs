@@ -17,7 +17,7 @@ pub mod plan;
 pub mod state;
 
 pub use cmd::{EStop, TwistCmd, WheelDutyCmd};
-pub use codec::{DecodeError, Message, decode, encode};
+pub use codec::{AnyMessage, DecodeError, Message, decode, encode};
 pub use common::{Header, Pose2, Twist2, Wheel};
 pub use keys::{Key, KeyError, RobotName, Topic};
 pub use plan::{Goal, GoalState, GoalStatus, Hold, Tolerance};

@@ -9,7 +9,6 @@
 //! * [`eventually`] polls a condition with a deadline instead of sleeping.
 
 use std::fs::File;
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::OnceLock;
@@ -119,6 +118,11 @@ impl Proc {
 
 impl Drop for Proc {
     fn drop(&mut self) {
+        // The whole process group: a launcher's children go too.
+        // SAFETY: kill(2) has no memory-safety preconditions.
+        unsafe {
+            libc::kill(-(self.child.id() as i32), libc::SIGKILL);
+        }
         self.signal(libc::SIGKILL);
         let _ = self.child.wait();
         if std::thread::panicking() {
@@ -141,6 +145,8 @@ pub fn spawn(name: &str, args: &[&str], env: &[(&str, &str)]) -> Proc {
     let file = File::create(&log).expect("cannot create a log file");
     let err = file.try_clone().expect("cannot clone the log file");
     let mut cmd = Command::new(omni_bin());
+    // Its own process group, so dropping the Proc kills everything it started.
+    std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
     cmd.args(args)
         .current_dir(workspace())
         .stdin(Stdio::null())
@@ -245,9 +251,4 @@ impl Stack {
             zenoh: omni_runtime::ZenohArgs { connect: vec![self.endpoint()], ..Default::default() },
         }
     }
-}
-
-/// Reads a child's log lines as they come (for tests that follow progress).
-pub fn lines_of(path: &Path) -> Vec<String> {
-    File::open(path).map(|f| BufReader::new(f).lines().map_while(Result::ok).collect()).unwrap_or_default()
 }

@@ -1,0 +1,70 @@
+//! The planner's Zenoh shell: publishes the active goal on change and again at 2 Hz (Zenoh does
+//! not replay history, so a controller started late still gets it), and advances on the
+//! controller's `plan/status`.
+
+use std::time::Duration;
+
+use anyhow::Result;
+use omni_protocol::{Goal, GoalStatus};
+use omni_runtime::Node;
+use tracing::info;
+
+use crate::{Course, Planner};
+
+/// How often the active goal is re-sent for late joiners.
+pub const RESEND_PERIOD: Duration = Duration::from_millis(500);
+
+/// How the planner stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Finished {
+    /// The course is done (the process then exits 0, which ends a launch).
+    CourseDone,
+    /// A signal.
+    Stopped,
+}
+
+pub async fn run(node: &Node, course: &Course) -> Result<Finished> {
+    let mut planner = Planner::new(course);
+    let goals = node.publisher::<Goal>().await?;
+    let mut statuses = node.subscriber::<GoalStatus>().await?;
+    let clock = *node.clock();
+    let mut resend = tokio::time::interval(RESEND_PERIOD);
+    resend.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let shutdown = omni_runtime::shutdown_signal();
+    tokio::pin!(shutdown);
+    loop {
+        let resend_now = tokio::select! {
+            _ = &mut shutdown => return Ok(Finished::Stopped),
+            _ = resend.tick() => true,
+            Some(status) = statuses.recv() => {
+                planner.on_status(&status.msg, clock.at_s(status.received));
+                false
+            }
+        };
+        let out = planner.step(clock.now_s());
+        if let Some(goal) = out.goal
+            && (out.changed || resend_now)
+        {
+            if out.changed {
+                info!(
+                    "goal {}/{} (id {}): ({:.3}, {:.3}, {:.3})",
+                    out.index + 1,
+                    out.count,
+                    goal.id,
+                    goal.pose.x,
+                    goal.pose.y,
+                    goal.pose.theta
+                );
+            }
+            goals.put(goal).await?;
+        }
+        if out.done {
+            info!("course done");
+            // One last copy so every listener sees the final goal as the active one.
+            if let Some(goal) = out.goal {
+                goals.put(goal).await?;
+            }
+            return Ok(Finished::CourseDone);
+        }
+    }
+}
