@@ -7,6 +7,7 @@ use crate::common::{Header, Twist2, Wheel};
 
 /// `cmd/twist`: the velocity the robot should move at now.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct TwistCmd {
     pub header: Header,
     /// Body frame: vx forward, vy left (m/s), wz counter-clockwise (rad/s).
@@ -24,6 +25,7 @@ pub const ESTOP_REASON_MAX_BYTES: usize = 256;
 
 /// `cmd/estop`: engage stops the motors and latches until an explicit release.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct EStop {
     pub header: Header,
     pub engaged: bool,
@@ -55,6 +57,7 @@ impl EStop {
 /// `cmd/wheel_duty`: calibration only. Drives one wheel at a raw duty; the bridge accepts it
 /// only when started with `--allow-calibration`, and the deadman covers it like any command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct WheelDutyCmd {
     pub header: Header,
     pub wheel: Wheel,

@@ -6,6 +6,7 @@ use crate::codec::InvalidValue;
 
 /// Every message starts with a header.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Header {
     /// Per-publisher sequence number, starting at 0; a gap means a lost sample.
     pub seq: u64,
@@ -22,6 +23,7 @@ impl Header {
 
 /// A pose in the plane: world frame unless a field's doc says otherwise.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Pose2 {
     /// metres
     pub x: f64,
@@ -46,6 +48,7 @@ impl Pose2 {
 /// A planar velocity. Body frame (x forward, y left) or world frame: the field that holds it
 /// says which.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Twist2 {
     /// m/s
     pub vx: f64,
@@ -79,6 +82,7 @@ impl Twist2 {
 
 /// The four wheels, in the fixed order every `[T; 4]` in Omni uses: fl, fr, rl, rr.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub enum Wheel {
     FrontLeft,
     FrontRight,

@@ -7,6 +7,7 @@ use crate::common::{Header, Pose2, finite};
 
 /// How close counts as arrived.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Tolerance {
     /// Position tolerance, metres (on each of |dx| and |dy|, as the seed's arrival test).
     pub xy_m: f64,
@@ -34,6 +35,7 @@ impl Tolerance {
 
 /// `plan/goal`: the pose the controller should drive to.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Goal {
     pub header: Header,
     /// Waypoint number within the course run (counts up across loops), so a re-sent goal is
@@ -48,6 +50,7 @@ pub struct Goal {
 
 /// What the controller is doing with the current goal.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub enum GoalState {
     /// Driving toward the goal (or holding still for the reason in [`GoalStatus::hold`]).
     Active,
@@ -59,6 +62,7 @@ pub enum GoalState {
 
 /// Why the controller is commanding zero although it has not arrived.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub enum Hold {
     /// No goal received yet.
     NoGoal,
@@ -72,6 +76,7 @@ pub enum Hold {
 
 /// `plan/status`: the controller's report on the goal with `id`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct GoalStatus {
     pub header: Header,
     pub id: u32,

@@ -8,6 +8,7 @@ use crate::common::{Header, Pose2, Twist2, finite};
 /// `state/wheels`: what the four wheels were commanded, after saturation, quantisation and the
 /// dead zone. Order fl, fr, rl, rr ([`crate::Wheel::ALL`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct WheelState {
     pub header: Header,
     /// Wheel angular velocity the duties mean under the nominal calibration, rad/s, in the
@@ -29,6 +30,7 @@ impl WheelState {
 
 /// `state/pose` (the estimator) and `sim/truth` (the simulator's ground truth).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct PoseEstimate {
     pub header: Header,
     /// World frame.

@@ -1,1 +1,512 @@
+//! `omni-controller`: the go-to-pose law, pose + goal -> body twist.
+//!
+//! The core is [`Controller`]: a pure struct (no I/O, no clock). It is given the goal, the
+//! newest pose estimate (with the local time it was received), the e-stop state, and is stepped
+//! at its rate with the local time; each step returns a body-frame [`Twist2`] and a
+//! [`GoalStatus`]. Its parameters are a [`ControllerParams`] (`configs/controller/*.toml`).
+//!
+//! # The law (seed section 3, its `move_to`)
+//!
+//! With the goal `(gx, gy, gtheta)` and the pose `(x, y, theta)`:
+//! `rho = |(gx - x, gy - y)|`, `direction = atan2(gy - y, gx - x)`, `alpha = direction - theta`,
+//! `beta = gtheta - direction`; `v = k_rho * rho` along `direction` (world frame),
+//! `w = k_alpha * alpha + k_beta * beta`; `|v|` is limited to `v_min..v_max`, `|w|` to
+//! `w_min..w_max` the way the seed does it (below the minimum is raised to it); the world velocity
+//! is rotated into the body frame (seed eq. 3). With `k_alpha = k_beta` (the seed: "because of
+//! the omnidirectional drive") `w = k * (gtheta - theta)`: the heading is steered independently
+//! of the path, and `direction` (which spins wildly as `rho -> 0`) cancels out.
+//!
+//! `configs/controller/seed.toml` is the seed exactly: angles not wrapped (the heading kept
+//! continuous and normalised to [-2pi, 2pi] as the seed's simulator does, so a goal across +-pi
+//! is reached the long way round), the `v_min` floor applied even at the goal, no acceleration
+//! limit, arrival when |dx| < 0.2 m, |dy| < 0.2 m, |dtheta| < 0.3 rad.
+//!
+//! `configs/controller/default.toml` keeps the law and fixes what the seed gets wrong:
+//! * angles wrapped to (-pi, pi]: `alpha = wrap(direction - theta)`, and `beta` is taken so that
+//!   `alpha + beta = wrap(gtheta - theta)`: the turn is always the short way;
+//! * no `v_min` floor (it would drive past a goal closer than `v_min * dt`: the seed's floor only
+//!   works because its arrival box is 40 cm wide); instead a braking profile
+//!   `v <= sqrt(2 * braking.linear * rho)`, `|w| <= sqrt(2 * braking.angular * |dtheta|)`: the
+//!   fastest speed from which the robot still stops at the goal at that deceleration. Far out the
+//!   speed limit governs, then the profile, and in the last few centimetres `k_rho * rho` (whose
+//!   deceleration `k_rho * v` is at most `2 * braking` where the two meet);
+//! * acceleration limits on the world-frame velocity (`accel.linear`, a vector limit, so the
+//!   direction of travel is kept) and on `w` (`accel.angular`), measured on the time between
+//!   steps. `braking` is half of `accel`, so the limiter never has to cut into a slow-down: a
+//!   limiter that did would make the robot overshoot the profile, pass the goal and reverse;
+//! * arrival within 5 mm on each axis and 0.5 deg (inside 1 cm and 1 deg with margin), latched:
+//!   once `Reached` the twist is exactly zero until a new goal arrives;
+//! * `settle`: once the position is within tolerance the translation stops while the heading
+//!   finishes (and the other way round), instead of creeping at the resolution of the duties;
+//! * a `deadband` on the body twist: components below half a duty step of the seed robot
+//!   (2 mm/s, 0.015 rad/s) are sent as exact zero. Below that, rounding decides which way the
+//!   wheels turn, and a small cross component (a 2 mm lateral correction seen through a heading
+//!   0.4 deg off) would flip sign just before arrival: chatter the motors would carry out. It is
+//!   never wider than half the slowest speed the law asks for outside the tolerance, so it cannot
+//!   stall the robot short of the goal.
+//!
+//! # How the default gains were chosen
+//!
+//! * `dt_s = 0.05`: the seed's 20 Hz. Speed limits `v_max = 0.30 m/s`, `w_max = 40 deg/s`: the
+//!   seed's, so the two controllers are compared at the same top speed (0.30 m/s is a duty of
+//!   about 70 of 255 on the seed robot, far from saturation).
+//! * `k_rho = k_alpha = k_beta = 4 /s`. Near the goal the loop is `e[n+1] = e[n] - k*dt*e[n-d]`
+//!   where `d` is the pose's delay in ticks. In `omni simulate` `d = 0`, and the loop is monotone
+//!   (no overshoot) for `k*dt < 1`; across processes the pose is about one tick old (`d = 1`), and
+//!   `z^2 - z + k*dt` has real roots, so still no overshoot or chatter, only for `k*dt <= 1/4`.
+//!   `k*dt = 0.2` keeps that margin. Higher gains finish the exponential tail faster (its time
+//!   constant is `1/k`), lower ones crawl: at the seed's `k_rho = 2` the last 3 cm alone take
+//!   0.9 s. The equal `k_alpha = k_beta` keeps `w` independent of `direction` (see the law above).
+//! * `accel.linear = 1.0 m/s^2`: 0 to 0.30 m/s in 0.3 s, far below the few m/s^2 at which rubber
+//!   rollers start to slip on a floor. `accel.angular = 3.0 rad/s^2`: 0 to 40 deg/s in 0.23 s, a
+//!   ramp about as quick as the linear one (at the wheels `0.1354 m * 3 rad/s^2 = 0.4 m/s^2`).
+//!   `braking` = half of each (see above).
+//! * `arrival` 5 mm / 0.5 deg: half the required 1 cm / 1 deg, so that the estimate's arrival is
+//!   inside the requirement even measured as a Euclidean distance (5 mm per axis is 7.1 mm).
+//! * Measured (`omni simulate`, ideal plant): every waypoint of both seed courses within 0.65 cm
+//!   and 0.5 deg; no sign change of any twist component in the last 0.5 s before any arrival
+//!   (also at 50 Hz and 10 Hz, and on 100 random courses); 520 steps for the seed's simulated
+//!   course against 389 in seed mode (1.34x; the seed stops up to 20 cm short of each waypoint,
+//!   the default controller goes the whole way), 404 against 303 on the robot course (1.33x).
 
+//! # Tolerances
+//!
+//! The goal carries a tolerance (from the course), the controller has its own `arrival` (how
+//! precisely it can and should stop). The tighter of the two wins, on each of xy and theta: a
+//! course states how close is good enough for the task, the controller never stops sloppier
+//! than its own setting. The seed's courses carry the seed's 0.2 m / 0.3 rad, so with `seed.toml`
+//! (also 0.2 / 0.3) the seed is reproduced, and with `default.toml` the robot stops within 5 mm.
+//!
+//! # Holds
+//!
+//! No goal, no pose, a stale pose (received more than `pose_timeout_ticks * dt_s` ago, judged on
+//! the local receive time only, never on the sender's stamp) or an engaged e-stop: the twist is
+//! exactly zero and the status's `hold` says why. An e-stop while driving aborts the goal (the
+//! planner re-issues it under a new id, which the controller holds until the release).
+
+pub mod shell;
+
+use std::f64::consts::TAU;
+
+use omni_mecanum::config::{Invalid, Validate};
+use omni_mecanum::{frames, wrap_angle};
+use omni_protocol::{Goal, GoalState, GoalStatus, Header, Hold, Pose2, PoseEstimate, Twist2};
+use serde::{Deserialize, Serialize};
+
+/// The gains of the law.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Gains {
+    /// Speed per metre of distance, 1/s.
+    pub k_rho: f64,
+    /// Turn rate per radian of `alpha` (bearing of the goal relative to the heading), 1/s.
+    pub k_alpha: f64,
+    /// Turn rate per radian of `beta` (goal heading relative to the bearing), 1/s.
+    pub k_beta: f64,
+}
+
+/// Speed limits, applied as the seed applies them: above the maximum is cut to it, a nonzero
+/// value below the minimum is raised to it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Limits {
+    /// m/s; 0 for no floor.
+    #[serde(default)]
+    pub v_min_m_s: f64,
+    /// m/s
+    pub v_max_m_s: f64,
+    /// rad/s; 0 for no floor.
+    #[serde(default)]
+    pub w_min_rad_s: f64,
+    /// rad/s
+    pub w_max_rad_s: f64,
+}
+
+/// The controller's own arrival test (combined with the goal's tolerance: the tighter wins).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Arrival {
+    /// On each of |dx| and |dy|, metres.
+    pub xy_m: f64,
+    /// On |dtheta|, radians.
+    pub theta_rad: f64,
+}
+
+/// A linear and an angular rate of change of speed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rates {
+    /// m/s^2
+    pub linear_m_s2: f64,
+    /// rad/s^2
+    pub angular_rad_s2: f64,
+}
+
+/// `configs/controller/*.toml`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerParams {
+    /// Control period, seconds (the seed: 0.05).
+    pub dt_s: f64,
+    /// A pose older than this many periods is stale: zero twist, `Hold::StalePose`.
+    #[serde(default = "default_pose_timeout_ticks")]
+    pub pose_timeout_ticks: u32,
+    /// Wrap angle errors to (-pi, pi]. `false` is the seed: unwrapped differences of a heading
+    /// kept in [-2pi, 2pi].
+    #[serde(default = "yes")]
+    pub wrap_angles: bool,
+    /// Once the position is within tolerance, stop translating while the heading finishes, and
+    /// once the heading is, stop turning while the position finishes. `false` is the seed: it
+    /// keeps driving at `v_min` until both are in (and overshoots).
+    #[serde(default = "yes")]
+    pub settle: bool,
+    pub gains: Gains,
+    pub limits: Limits,
+    pub arrival: Arrival,
+    /// The deceleration the slow-down profile plans with; absent: no profile (the seed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub braking: Option<Rates>,
+    /// Acceleration limits on the output; absent: none (the seed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub accel: Option<Rates>,
+    /// Body twist components smaller than this are sent as exact zero; absent: none (the seed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub deadband: Option<Deadband>,
+}
+
+/// Output components too small for the drive to carry out.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Deadband {
+    /// On each of vx and vy, m/s.
+    pub linear_m_s: f64,
+    /// On wz, rad/s.
+    pub angular_rad_s: f64,
+}
+
+fn default_pose_timeout_ticks() -> u32 {
+    3
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn positive(key: &str, v: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Invalid::new(key, format!("must be a positive number, got {v}")))
+    }
+}
+
+fn non_negative(key: &str, v: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(Invalid::new(key, format!("must be a number >= 0, got {v}")))
+    }
+}
+
+impl Validate for ControllerParams {
+    fn validate(&self) -> Result<(), Invalid> {
+        positive("dt_s", self.dt_s)?;
+        if self.pose_timeout_ticks == 0 {
+            return Err(Invalid::new("pose_timeout_ticks", "must be at least 1"));
+        }
+        positive("gains.k_rho", self.gains.k_rho)?;
+        non_negative("gains.k_alpha", self.gains.k_alpha)?;
+        non_negative("gains.k_beta", self.gains.k_beta)?;
+        let l = &self.limits;
+        positive("limits.v_max_m_s", l.v_max_m_s)?;
+        non_negative("limits.v_min_m_s", l.v_min_m_s)?;
+        if l.v_min_m_s > l.v_max_m_s {
+            return Err(Invalid::new(
+                "limits.v_min_m_s",
+                format!("must not exceed v_max_m_s ({}), got {}", l.v_max_m_s, l.v_min_m_s),
+            ));
+        }
+        positive("limits.w_max_rad_s", l.w_max_rad_s)?;
+        non_negative("limits.w_min_rad_s", l.w_min_rad_s)?;
+        if l.w_min_rad_s > l.w_max_rad_s {
+            return Err(Invalid::new(
+                "limits.w_min_rad_s",
+                format!("must not exceed w_max_rad_s ({}), got {}", l.w_max_rad_s, l.w_min_rad_s),
+            ));
+        }
+        positive("arrival.xy_m", self.arrival.xy_m)?;
+        positive("arrival.theta_rad", self.arrival.theta_rad)?;
+        if let Some(d) = self.deadband {
+            non_negative("deadband.linear_m_s", d.linear_m_s)?;
+            non_negative("deadband.angular_rad_s", d.angular_rad_s)?;
+        }
+        for (table, rates) in [("braking", self.braking), ("accel", self.accel)] {
+            if let Some(r) = rates {
+                positive(&format!("{table}.linear_m_s2"), r.linear_m_s2)?;
+                positive(&format!("{table}.angular_rad_s2"), r.angular_rad_s2)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl ControllerParams {
+    /// A pose received longer ago than this is stale, seconds.
+    pub fn pose_timeout_s(&self) -> f64 {
+        f64::from(self.pose_timeout_ticks) * self.dt_s
+    }
+}
+
+/// One step's result.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControllerOutput {
+    /// Body frame: vx forward, vy left (m/s), wz counter-clockwise (rad/s).
+    pub twist: Twist2,
+    pub status: GoalStatus,
+}
+
+/// The controller core.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    params: ControllerParams,
+    goal: Option<Goal>,
+    state: GoalState,
+    /// The goal was driven toward (nonzero output) since it arrived: an e-stop now aborts it.
+    driving: bool,
+    /// Newest pose and the local time it was received, seconds.
+    pose: Option<(Pose2, f64)>,
+    /// The seed's heading: continuous, normalised to [-2pi, 2pi] (only with `wrap_angles` off).
+    seed_theta: Option<f64>,
+    estop: bool,
+    /// The world-frame velocity output last step (the acceleration limiter's memory).
+    last_world: Twist2,
+    last_step_s: Option<f64>,
+}
+
+impl Controller {
+    /// A controller for validated parameters (see [`ControllerParams::validate`]).
+    pub fn new(params: ControllerParams) -> Self {
+        Self {
+            params,
+            goal: None,
+            state: GoalState::Active,
+            driving: false,
+            pose: None,
+            seed_theta: None,
+            estop: false,
+            last_world: Twist2::ZERO,
+            last_step_s: None,
+        }
+    }
+
+    pub fn params(&self) -> &ControllerParams {
+        &self.params
+    }
+
+    pub fn goal(&self) -> Option<&Goal> {
+        self.goal.as_ref()
+    }
+
+    /// A goal. The same id again (the planner re-sends for late joiners) changes nothing; a new
+    /// id replaces the goal, whatever the state of the old one.
+    pub fn on_goal(&mut self, goal: &Goal) {
+        if self.goal.is_some_and(|g| g.id == goal.id) {
+            return;
+        }
+        self.goal = Some(*goal);
+        self.state = GoalState::Active;
+        self.driving = false;
+    }
+
+    /// A pose estimate, received at local time `now_s` (its header stamp is not used).
+    pub fn on_pose(&mut self, estimate: &PoseEstimate, now_s: f64) {
+        let theta = estimate.pose.theta;
+        if !self.params.wrap_angles {
+            // The seed integrates its own heading and normalises it only beyond +-2pi; follow
+            // the estimate continuously and normalise the same way.
+            let mut t = match self.seed_theta {
+                Some(prev) => prev + wrap_angle(theta - prev),
+                None => theta,
+            };
+            if t > TAU {
+                t -= TAU;
+            } else if t < -TAU {
+                t += TAU;
+            }
+            self.seed_theta = Some(t);
+        }
+        self.pose = Some((estimate.pose, now_s));
+    }
+
+    /// E-stop engaged or released.
+    pub fn on_estop(&mut self, engaged: bool) {
+        self.estop = engaged;
+    }
+
+    /// The twist to command at local time `now_s`, and the status to report.
+    pub fn step(&mut self, now_s: f64) -> ControllerOutput {
+        let h = match self.last_step_s {
+            Some(t) if now_s - t >= 0.0 => (now_s - t).min(self.params.pose_timeout_s()),
+            Some(_) => 0.0,
+            None => self.params.dt_s,
+        };
+        self.last_step_s = Some(now_s);
+
+        let Some(goal) = self.goal else {
+            let hold = if self.estop { Hold::EStop } else { Hold::NoGoal };
+            return self.stop(status(0, GoalState::Active, Some(hold), 0.0, 0.0));
+        };
+        let errors = self.pose.map(|(pose, _)| Errors::new(&goal, pose));
+        let (distance, heading_error) = errors.map_or((0.0, 0.0), |e| (e.rho, e.heading_error));
+        let report = |state, hold| status(goal.id, state, hold, distance, heading_error);
+
+        match self.state {
+            GoalState::Reached => return self.stop(report(GoalState::Reached, None)),
+            GoalState::Aborted => {
+                let hold = self.estop.then_some(Hold::EStop);
+                return self.stop(report(GoalState::Aborted, hold));
+            }
+            GoalState::Active => {}
+        }
+        if self.estop {
+            if self.driving {
+                self.state = GoalState::Aborted;
+            }
+            return self.stop(report(self.state, Some(Hold::EStop)));
+        }
+        let Some((pose, received_s)) = self.pose else {
+            return self.stop(report(GoalState::Active, Some(Hold::NoPose)));
+        };
+        if now_s - received_s > self.params.pose_timeout_s() {
+            return self.stop(report(GoalState::Active, Some(Hold::StalePose)));
+        }
+
+        let theta = if self.params.wrap_angles { pose.theta } else { self.seed_theta_or(pose) };
+        let (dx, dy) = (goal.pose.x - pose.x, goal.pose.y - pose.y);
+        let rho = dx.hypot(dy);
+        let direction = dy.atan2(dx);
+        let (alpha, beta, dtheta) = if self.params.wrap_angles {
+            let alpha = wrap_angle(direction - theta);
+            let dtheta = wrap_angle(goal.pose.theta - theta);
+            (alpha, dtheta - alpha, dtheta)
+        } else {
+            (direction - theta, goal.pose.theta - direction, goal.pose.theta - theta)
+        };
+
+        let tol_xy = goal.tolerance.xy_m.min(self.params.arrival.xy_m);
+        let tol_theta = goal.tolerance.theta_rad.min(self.params.arrival.theta_rad);
+        if dx.abs() < tol_xy && dy.abs() < tol_xy && dtheta.abs() < tol_theta {
+            self.state = GoalState::Reached;
+            return self.stop(report(GoalState::Reached, None));
+        }
+
+        let p = &self.params;
+        let mut v = p.gains.k_rho * rho;
+        let mut w = p.gains.k_alpha * alpha + p.gains.k_beta * beta;
+        if let Some(b) = p.braking {
+            v = v.min((2.0 * b.linear_m_s2 * rho).sqrt());
+            let w_brake = (2.0 * b.angular_rad_s2 * dtheta.abs()).sqrt();
+            w = w.clamp(-w_brake, w_brake);
+        }
+        let mut v = seed_limit(v, p.limits.v_min_m_s, p.limits.v_max_m_s);
+        let mut w = seed_limit(w, p.limits.w_min_rad_s, p.limits.w_max_rad_s);
+        if p.settle {
+            // The half that has arrived holds still: it would otherwise keep creeping at the
+            // resolution of the duties, its direction decided by rounding, while the other half
+            // finishes.
+            if dx.abs() < tol_xy && dy.abs() < tol_xy {
+                v = 0.0;
+            }
+            if dtheta.abs() < tol_theta {
+                w = 0.0;
+            }
+        }
+        let (sin_d, cos_d) = direction.sin_cos();
+        let mut world = Twist2::new(v * cos_d, v * sin_d, w);
+        if let Some(a) = p.accel {
+            world = limit_change(self.last_world, world, a.linear_m_s2 * h, a.angular_rad_s2 * h);
+        }
+        self.last_world = world;
+        self.driving = true;
+        let mut twist = frames::world_to_body(theta, world);
+        if let Some(d) = p.deadband {
+            // Never so wide that the robot stalls short of the goal: at most half of the
+            // slowest speed the law asks for outside the tolerance.
+            let v_at_tol = p.braking.map_or(p.gains.k_rho * tol_xy, |b| {
+                (p.gains.k_rho * tol_xy).min((2.0 * b.linear_m_s2 * tol_xy).sqrt())
+            });
+            let k_theta = p.gains.k_alpha.max(p.gains.k_beta);
+            let w_at_tol = p.braking.map_or(k_theta * tol_theta, |b| {
+                (k_theta * tol_theta).min((2.0 * b.angular_rad_s2 * tol_theta).sqrt())
+            });
+            let (db_v, db_w) =
+                (d.linear_m_s.min(0.5 * v_at_tol), d.angular_rad_s.min(0.5 * w_at_tol));
+            for c in [&mut twist.vx, &mut twist.vy] {
+                if c.abs() < db_v {
+                    *c = 0.0;
+                }
+            }
+            if twist.wz.abs() < db_w {
+                twist.wz = 0.0;
+            }
+        }
+        ControllerOutput { twist, status: report(GoalState::Active, None) }
+    }
+
+    fn seed_theta_or(&self, pose: Pose2) -> f64 {
+        self.seed_theta.unwrap_or(pose.theta)
+    }
+
+    fn stop(&mut self, status: GoalStatus) -> ControllerOutput {
+        self.last_world = Twist2::ZERO;
+        ControllerOutput { twist: Twist2::ZERO, status }
+    }
+}
+
+/// What the status reports: distance and wrapped heading error (whatever the mode).
+#[derive(Debug, Clone, Copy)]
+struct Errors {
+    rho: f64,
+    heading_error: f64,
+}
+
+impl Errors {
+    fn new(goal: &Goal, pose: Pose2) -> Self {
+        Self {
+            rho: (goal.pose.x - pose.x).hypot(goal.pose.y - pose.y),
+            heading_error: wrap_angle(goal.pose.theta - pose.theta),
+        }
+    }
+}
+
+fn status(
+    id: u32,
+    state: GoalState,
+    hold: Option<Hold>,
+    distance: f64,
+    heading_error: f64,
+) -> GoalStatus {
+    GoalStatus { header: Header::default(), id, state, hold, distance, heading_error }
+}
+
+/// The seed's clamp: `|x| > max` -> `+-max`, `|x| < min` -> `+-min` (zero counts as negative,
+/// as in the seed's `v_min if v > 0 else -v_min`; with `min = 0` nothing is raised).
+fn seed_limit(x: f64, min: f64, max: f64) -> f64 {
+    if x.abs() > max {
+        if x > 0.0 { max } else { -max }
+    } else if x.abs() < min {
+        if x > 0.0 { min } else { -min }
+    } else {
+        x
+    }
+}
+
+/// Moves from `from` toward `to` by at most `max_linear` (on the velocity vector) and
+/// `max_angular`.
+fn limit_change(from: Twist2, to: Twist2, max_linear: f64, max_angular: f64) -> Twist2 {
+    let (dvx, dvy) = (to.vx - from.vx, to.vy - from.vy);
+    let dv = dvx.hypot(dvy);
+    let k = if dv > max_linear { max_linear / dv } else { 1.0 };
+    let dw = (to.wz - from.wz).clamp(-max_angular, max_angular);
+    Twist2::new(from.vx + dvx * k, from.vy + dvy * k, from.wz + dw)
+}

@@ -1,1 +1,123 @@
+//! `omni-estimator`: dead reckoning from the wheels.
+//!
+//! The core is [`Estimator`]: a pure struct (no I/O, no clock). Each `state/wheels` sample says
+//! what the four wheels were commanded from its stamp on (after saturation, quantisation and dead
+//! zone), and the MegaPi holds a duty until the next one. So on each new sample the estimator
+//! integrates the *previous* sample's omegas over the interval between the two stamps: forward
+//! kinematics to a constant body twist, then the exact SE(2) motion
+//! ([`omni_mecanum::integrate_body_twist`]), no Euler sub-steps. The published pose is the pose
+//! at the new sample's stamp; its twist is the new sample's, in the world frame.
+//!
+//! Intervals that make no sense are not integrated: the estimator re-baselines (takes the new
+//! stamp as the start of the next interval, keeps the pose) and counts it. That covers a stamp
+//! that goes backwards or is not finite (a restarted or jumping sender clock) and a gap longer
+//! than [`Estimator::max_interval_s`]: with no reports for that long, what the wheels did is
+//! unknown (the bridge's deadman has stopped them long before), so guessing would only add error.
 
+pub mod shell;
+
+use omni_mecanum::{Geometry, frames, integrate_body_twist};
+use omni_protocol::{Header, Pose2, PoseEstimate, Twist2, WheelState};
+
+/// The dead-reckoning core.
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    geometry: Geometry,
+    pose: Pose2,
+    /// Body twist of the newest sample's omegas: what the robot does from `stamp_s` on.
+    body: Twist2,
+    stamp_s: Option<f64>,
+    max_interval_s: f64,
+    rebaselines: u64,
+}
+
+impl Estimator {
+    /// Intervals longer than this are not integrated (see the module docs), seconds.
+    pub const DEFAULT_MAX_INTERVAL_S: f64 = 1.0;
+
+    /// Starts at `initial`, at rest, before any sample.
+    pub fn new(geometry: Geometry, initial: Pose2) -> Self {
+        Self {
+            geometry,
+            pose: initial,
+            body: Twist2::ZERO,
+            stamp_s: None,
+            max_interval_s: Self::DEFAULT_MAX_INTERVAL_S,
+            rebaselines: 0,
+        }
+    }
+
+    /// Sets the longest interval integrated, seconds (a non-positive value integrates none).
+    pub fn with_max_interval_s(mut self, max_interval_s: f64) -> Self {
+        self.max_interval_s = max_interval_s;
+        self
+    }
+
+    pub fn max_interval_s(&self) -> f64 {
+        self.max_interval_s
+    }
+
+    /// A wheel sample stamped `stamp_s` (seconds on the sender's clock, the header's stamp):
+    /// integrates the previous sample up to it, then holds this one's omegas. Non-finite omegas
+    /// (never on the wire: the codec refuses them) are held as zero and counted.
+    pub fn on_wheels(&mut self, wheels: &WheelState, stamp_s: f64) -> PoseEstimate {
+        self.advance_to(stamp_s);
+        if wheels.omega.iter().all(|w| w.is_finite()) {
+            self.body = self.geometry.forward(wheels.omega);
+        } else {
+            self.body = Twist2::ZERO;
+            self.rebaselines += 1;
+        }
+        self.estimate()
+    }
+
+    /// The pose at `now_s` with the newest sample's omegas still in effect (the MegaPi holds
+    /// them), which becomes the start of the next interval: the same as receiving a sample that
+    /// repeats the newest omegas at `now_s`. Lets a caller with its own clock (the lockstep
+    /// simulator, a timer in a shell) have the pose at a given time.
+    pub fn advance_to(&mut self, now_s: f64) -> PoseEstimate {
+        match self.stamp_s {
+            Some(t) => {
+                let dt = now_s - t;
+                if dt.is_finite() && dt >= 0.0 && dt <= self.max_interval_s {
+                    if dt > 0.0 {
+                        self.pose = integrate_body_twist(self.pose, self.body, dt);
+                    }
+                } else {
+                    self.rebaselines += 1;
+                }
+                if now_s.is_finite() {
+                    self.stamp_s = Some(now_s);
+                }
+            }
+            None if now_s.is_finite() => self.stamp_s = Some(now_s),
+            None => {}
+        }
+        self.estimate()
+    }
+
+    /// The robot is at `pose` now: the next interval starts from there (the wheels keep doing
+    /// what the newest sample says).
+    pub fn reset(&mut self, pose: Pose2) {
+        self.pose = pose;
+    }
+
+    /// The newest estimate: the pose at the newest stamp, the world twist of the newest sample.
+    pub fn estimate(&self) -> PoseEstimate {
+        PoseEstimate {
+            header: Header::default(),
+            pose: self.pose,
+            twist: frames::body_to_world(self.pose.theta, self.body),
+        }
+    }
+
+    /// The newest stamp, seconds.
+    pub fn stamp_s(&self) -> Option<f64> {
+        self.stamp_s
+    }
+
+    /// Samples whose interval was not integrated (or whose omegas were not finite).
+    pub fn rebaselines(&self) -> u64 {
+        self.rebaselines
+    }
+}

@@ -13,6 +13,7 @@
 pub mod calibration;
 pub mod config;
 pub mod drive;
+pub mod fit;
 pub mod frames;
 pub mod kinematics;
 pub mod robot;

@@ -1,15 +1,260 @@
-//! Placeholder: being written.
+//! `omni drive`: jog the robot (publish a body twist for a while, then a zero twist), and
+//! `omni estop [--release]`.
+//!
+//! Both publish with their own Zenoh publisher so they can wait until the bridge (or the
+//! simulator) is listening: a jog that starts before its route exists loses its first
+//! commands, and an e-stop nobody received must not report success.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Result, anyhow, bail};
+use omni_protocol::codec::{Message, encode};
+use omni_protocol::{EStop, Header, Twist2, TwistCmd};
+use omni_runtime::{Clock, CommonArgs, Node};
+use tracing::{info, warn};
+use zenoh::bytes::Encoding;
+
+use crate::BadInput;
 
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Forward speed, m/s (body frame).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_name = "M_S")]
+    pub vx: f64,
+    /// Leftward speed, m/s (body frame).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_name = "M_S")]
+    pub vy: f64,
+    /// Turn rate, rad/s, counter-clockwise.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_name = "RAD_S")]
+    pub wz: f64,
+    /// How long to drive, seconds (0: until Ctrl-C).
+    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    pub duration: f64,
+    /// Twists per second (the bridge's deadman stops the motors if they come slower than its
+    /// command timeout, 0.3 s by default).
+    #[arg(long, default_value_t = 20.0, value_name = "HZ")]
+    pub rate: f64,
+    /// Wait at most this long for a bridge or simulator to listen, seconds.
+    #[arg(long, default_value_t = 3.0, value_name = "S")]
+    pub wait: f64,
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("not implemented yet")
+impl Args {
+    fn check(&self) -> Result<(), BadInput> {
+        for (name, v) in [("--vx", self.vx), ("--vy", self.vy), ("--wz", self.wz)] {
+            if !v.is_finite() {
+                return Err(BadInput(format!("{name} {v}: must be a finite number")));
+            }
+        }
+        if !(self.duration.is_finite() && (0.0..=3600.0).contains(&self.duration)) {
+            return Err(BadInput(format!("--duration {}: must be 0..=3600 s", self.duration)));
+        }
+        if !(self.rate.is_finite() && (5.0..=1000.0).contains(&self.rate)) {
+            return Err(BadInput(format!(
+                "--rate {}: must be 5..=1000 Hz (slower trips the deadman)",
+                self.rate
+            )));
+        }
+        check_wait(self.wait)
+    }
+}
+
+fn check_wait(wait: f64) -> Result<(), BadInput> {
+    if wait.is_finite() && (0.0..=60.0).contains(&wait) {
+        Ok(())
+    } else {
+        Err(BadInput(format!("--wait {wait}: must be 0..=60 s")))
+    }
+}
+
+/// A raw publisher of one message type that stamps headers like the runtime's, and can tell
+/// whether anyone listens.
+struct Sender<T: Message> {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    key: String,
+    seq: u64,
+    clock: Clock,
+    _type: std::marker::PhantomData<fn(T)>,
+}
+
+impl<T: Message> Sender<T> {
+    async fn declare(node: &Node) -> Result<Self> {
+        let key = node.robot().key(T::TOPIC).to_string();
+        let publisher = node
+            .session()
+            .declare_publisher(key.clone())
+            .encoding(Encoding::from(T::ENCODING))
+            .express(true)
+            .await
+            .map_err(|e| anyhow!("cannot declare publisher on {key}: {e}"))?;
+        Ok(Self { publisher, key, seq: 0, clock: *node.clock(), _type: std::marker::PhantomData })
+    }
+
+    /// Waits until a subscriber matches, at most `timeout`; whether one did.
+    async fn wait_for_listener(&self, timeout: Duration) -> bool {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if self.publisher.matching_status().await.is_ok_and(|s| s.matching()) {
+                return true;
+            }
+            if Instant::now() >= deadline {
+                return false;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+
+    async fn put(&mut self, mut msg: T) -> Result<()> {
+        *msg.header_mut() = Header::new(self.seq, self.clock.stamp_ns());
+        self.seq += 1;
+        self.publisher
+            .put(encode(&msg))
+            .await
+            .map_err(|e| anyhow!("cannot publish on {}: {e}", self.key))
+    }
+}
+
+/// Zero twists sent at the end: more than one, so a lost sample does not leave the robot to
+/// the deadman.
+const FINAL_ZEROS: usize = 3;
+
+pub fn run(args: Args) -> Result<()> {
+    omni_runtime::logging::init();
+    args.check()?;
+    omni_runtime::block_on(async move {
+        let node = Node::start("drive", &args.common).await?;
+        let result = drive(&node, &args).await;
+        node.close("done").await;
+        result
+    })?
+}
+
+async fn drive(node: &Node, args: &Args) -> Result<()> {
+    let mut twists = Sender::<TwistCmd>::declare(node).await?;
+    if !twists.wait_for_listener(Duration::from_secs_f64(args.wait)).await {
+        warn!(key = %twists.key, "no motor bridge or simulator is listening (yet); publishing anyway");
+    }
+    let twist = Twist2::new(args.vx, args.vy, args.wz);
+    let period = Duration::from_secs_f64(1.0 / args.rate);
+    info!(
+        vx = args.vx, vy = args.vy, wz = args.wz,
+        duration_s = args.duration, rate_hz = args.rate, key = %twists.key,
+        "driving"
+    );
+    let start = Instant::now();
+    let end = (args.duration > 0.0).then(|| start + Duration::from_secs_f64(args.duration));
+    let mut ticker = tokio::time::interval(period);
+    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let shutdown = omni_runtime::shutdown_signal();
+    tokio::pin!(shutdown);
+    let mut sent = 0u64;
+    let result: Result<()> = loop {
+        tokio::select! {
+            why = &mut shutdown => {
+                info!(why, "interrupted");
+                break Ok(());
+            }
+            _ = ticker.tick() => {
+                if end.is_some_and(|e| Instant::now() >= e) {
+                    break Ok(());
+                }
+                if let Err(e) = twists.put(TwistCmd { header: Header::default(), twist }).await {
+                    break Err(e);
+                }
+                sent += 1;
+            }
+        }
+    };
+    // Whatever happened, end on zero.
+    for _ in 0..FINAL_ZEROS {
+        twists.put(TwistCmd { header: Header::default(), twist: Twist2::ZERO }).await?;
+        tokio::time::sleep(period.min(Duration::from_millis(20))).await;
+    }
+    info!(twists = sent, elapsed_s = start.elapsed().as_secs_f64(), "stopped: zero twist sent");
+    result
 }
 
 #[derive(Debug, clap::Args)]
-pub struct EstopArgs {}
+pub struct EstopArgs {
+    /// Release a latched e-stop (the motors stay at zero until the next command).
+    #[arg(long)]
+    pub release: bool,
+    /// Why, for the logs.
+    #[arg(long, value_name = "TEXT")]
+    pub reason: Option<String>,
+    /// Wait at most this long for someone (bridge, simulator, controller) to listen, seconds;
+    /// nobody listening is an error.
+    #[arg(long, default_value_t = 3.0, value_name = "S")]
+    pub wait: f64,
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
 
-pub fn run_estop(_args: EstopArgs) -> anyhow::Result<()> {
-    anyhow::bail!("not implemented yet")
+/// Copies of the e-stop sent: it latches, so repeats are harmless and one lost sample is not.
+const ESTOP_REPEATS: usize = 3;
+
+pub fn run_estop(args: EstopArgs) -> Result<()> {
+    omni_runtime::logging::init();
+    check_wait(args.wait)?;
+    let engaged = !args.release;
+    let reason = args.reason.clone().unwrap_or_else(|| {
+        if engaged { "omni estop".into() } else { "omni estop --release".into() }
+    });
+    omni_runtime::block_on(async move {
+        let node = Node::start("estop", &args.common).await?;
+        let result = async {
+            let mut estops = Sender::<EStop>::declare(&node).await?;
+            if !estops.wait_for_listener(Duration::from_secs_f64(args.wait)).await {
+                bail!(
+                    "nobody listens on {} (is the motor bridge or simulator running, on this robot \
+                     name and router?); e-stop NOT delivered",
+                    estops.key
+                );
+            }
+            for _ in 0..ESTOP_REPEATS {
+                estops.put(EStop::new(Header::default(), engaged, &reason)).await?;
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+            let what = if engaged { "e-stop engaged" } else { "e-stop released" };
+            println!("{what} on {}: {reason}", estops.key);
+            Ok(())
+        }
+        .await;
+        node.close("done").await;
+        result
+    })?
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+
+    #[derive(Debug, Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: Args,
+    }
+
+    #[test]
+    fn bad_drive_flags_are_bad_input() {
+        let parse = |extra: &[&str]| {
+            let mut argv = vec!["omni"];
+            argv.extend_from_slice(extra);
+            Cli::parse_from(argv).args
+        };
+        assert!(parse(&["--vx", "-0.2", "--wz", "0.5"]).check().is_ok());
+        for bad in [
+            &["--vx", "nan"][..],
+            &["--wz", "inf"],
+            &["--rate", "1"],
+            &["--duration", "-1"],
+            &["--wait", "1e9"],
+        ] {
+            assert!(parse(bad).check().is_err(), "{bad:?}");
+        }
+    }
 }

@@ -44,6 +44,14 @@ pub struct Settings {
     pub endpoint: String,
     pub grace_s: f64,
     pub alive_timeout_s: f64,
+    /// A Zenoh config (JSON5) given as `--zenoh` to every process but the router that has no
+    /// `--zenoh` of its own, and used by the launcher's own session (`--connect` from
+    /// `endpoint` still applies on top of it).
+    pub zenoh: Option<String>,
+    /// The Zenoh user the launcher's own session (waiting for liveliness) authenticates as;
+    /// default: $OMNI_ZENOH_USER. The password comes from $OMNI_ZENOH_CREDENTIALS. Each
+    /// process names its own user with `--user` in its `args`.
+    pub user: Option<String>,
 }
 
 impl Default for Settings {
@@ -53,6 +61,8 @@ impl Default for Settings {
             endpoint: omni_runtime::args::DEFAULT_ROUTER.into(),
             grace_s: 3.0,
             alive_timeout_s: 15.0,
+            zenoh: None,
+            user: None,
         }
     }
 }
@@ -69,7 +79,7 @@ pub struct ProcessSpec {
     /// Seconds to wait before starting it.
     #[serde(default)]
     pub delay_s: f64,
-    /// If it dies, stop everything and fail naming it.
+    /// If it dies (exits unsuccessfully), stop everything and fail naming it.
     #[serde(default = "yes")]
     pub required: bool,
     /// When it exits successfully the launch is over (the planner, at the end of the course).
@@ -141,6 +151,9 @@ impl LaunchFile {
             }
             if !has("--connect") && !has("--zenoh") {
                 args.extend(["--connect".into(), self.settings.endpoint.clone()]);
+            }
+            if let Some(zenoh) = self.settings.zenoh.as_ref().filter(|_| !has("--zenoh")) {
+                args.extend(["--zenoh".into(), zenoh.clone()]);
             }
         }
         args
@@ -264,7 +277,9 @@ impl Launched {
         }
         let robot = RobotName::new(&self.file.settings.robot)?;
         let args = omni_runtime::ZenohArgs {
+            zenoh: self.file.settings.zenoh.as_ref().map(PathBuf::from),
             connect: vec![self.file.settings.endpoint.clone()],
+            user: self.file.settings.user.clone(),
             ..Default::default()
         };
         let session = omni_runtime::session::open(&args).await?;
@@ -307,7 +322,7 @@ impl Launched {
                         info!(process = %p.name, "finished: stopping the rest");
                         break Ok(Outcome::Done);
                     }
-                    if p.required {
+                    if p.required && !status.success() {
                         error!(process = %p.name, "required process died ({status})");
                         break Err(anyhow!("required process {} died ({status})", p.name));
                     }
@@ -405,6 +420,56 @@ mod tests {
         assert!(planner.until_exit);
         let cl = file.command_line(planner);
         assert_eq!(&cl[cl.len() - 4..], ["--robot", "robot", "--connect", "tcp/127.0.0.1:7447"]);
+    }
+
+    #[test]
+    fn settings_zenoh_goes_to_every_process_but_the_router() {
+        let file: LaunchFile = config::parse(
+            "t.toml",
+            "[settings]\nendpoint = \"tcp/10.0.0.1:7447\"\nzenoh = \"laptop.json5\"\n\
+             [[process]]\nname = \"router\"\nargs = [\"router\"]\n\
+             [[process]]\nname = \"planner\"\nargs = [\"planner\", \"--user\", \"planner\"]\n\
+             [[process]]\nname = \"drive\"\nargs = [\"drive\", \"--zenoh\", \"own.json5\"]\n",
+        )
+        .unwrap();
+        assert_eq!(
+            file.command_line(&file.processes[0]),
+            ["router", "--listen", "tcp/10.0.0.1:7447"]
+        );
+        assert_eq!(
+            file.command_line(&file.processes[1]),
+            [
+                "planner",
+                "--user",
+                "planner",
+                "--robot",
+                "robot",
+                "--connect",
+                "tcp/10.0.0.1:7447",
+                "--zenoh",
+                "laptop.json5"
+            ]
+        );
+        assert_eq!(
+            file.command_line(&file.processes[2]),
+            ["drive", "--zenoh", "own.json5", "--robot", "robot"]
+        );
+    }
+
+    #[test]
+    fn shipped_deployment_launches_are_valid() {
+        for name in ["robot.toml", "laptop.toml", "robot-tls.toml", "laptop-tls.toml"] {
+            let path =
+                Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/launch").join(name);
+            let file = LaunchFile::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+            file.validate().unwrap_or_else(|e| panic!("{name}: {}: {}", e.key, e.message));
+            let zenoh = file.settings.zenoh.as_deref().unwrap_or_else(|| panic!("{name}: zenoh"));
+            let zenoh = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(zenoh);
+            assert!(zenoh.exists(), "{name}: {} does not exist", zenoh.display());
+            for p in file.processes.iter().filter(|p| p.args[0] != "router") {
+                assert!(p.args.iter().any(|a| a == "--user"), "{name}: {} has no --user", p.name);
+            }
+        }
     }
 
     #[test]

@@ -4,6 +4,7 @@
 //! `motor-bridge`, `router`), plus the tools to run, watch, record and calibrate the robot.
 
 pub mod calibrate;
+pub mod configs;
 pub mod demo;
 pub mod drive;
 pub mod echo;
@@ -11,6 +12,9 @@ pub mod emulator;
 pub mod hz;
 pub mod info;
 pub mod launch;
+pub mod live;
+pub mod lockstep;
+pub mod mcap_io;
 pub mod motor_bridge;
 pub mod nodes;
 pub mod plot;

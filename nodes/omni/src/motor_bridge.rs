@@ -1,8 +1,132 @@
-//! Placeholder: being written.
+//! `omni motor-bridge`: the node that owns the MegaPi's serial port (see
+//! `nodes/motor-bridge`). It opens the port exclusively, waits for the board to settle, zeroes
+//! all four motors, then turns `cmd/twist` into motor commands paced to the link, and zeroes
+//! the motors on every way out.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use omni_motor_bridge::{BridgeConfig, BridgeSetup};
+use omni_runtime::{CommonArgs, Node};
+
+use crate::{BadInput, configs};
 
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// The MegaPi's serial device (or a `omni megapi-emulator` pty). If it is missing or goes
+    /// away the bridge keeps retrying; it never moves a motor before zeroing them.
+    #[arg(long, value_name = "DEVICE", default_value = "/dev/ttyUSB0")]
+    pub port: PathBuf,
+    /// Serial speed (the MegaPi firmware uses 115200, 8N1); writes are paced to it.
+    #[arg(long, default_value_t = omni_motor_bridge::wire::DEFAULT_BAUD)]
+    pub baud: u32,
+    /// The robot: wiring, wheel calibration, safety limits (default: the built-in
+    /// configs/robot.toml).
+    #[arg(long, value_name = "FILE")]
+    pub robot_config: Option<PathBuf>,
+    /// Seconds to hold the motors at zero after opening the port (the board may reset then).
+    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    pub settle_s: f64,
+    /// Repeat the current duties this often even if unchanged, milliseconds (0: never).
+    #[arg(long, default_value_t = 100, value_name = "MS")]
+    pub keepalive_ms: u64,
+    /// Publish state/wheels at least this often when nothing is written, milliseconds.
+    #[arg(long, default_value_t = 50, value_name = "MS")]
+    pub state_period_ms: u64,
+    /// Accept cmd/wheel_duty (raw duties for one wheel, for `omni calibrate` sweeps).
+    #[arg(long)]
+    pub allow_calibration: bool,
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("not implemented yet")
+impl Args {
+    /// The bridge's link configuration, checked.
+    pub fn bridge_config(&self) -> Result<BridgeConfig, BadInput> {
+        if !(1_200..=4_000_000).contains(&self.baud) {
+            return Err(BadInput(format!("--baud {}: must be 1200..=4000000", self.baud)));
+        }
+        if !(self.settle_s.is_finite() && (0.0..=30.0).contains(&self.settle_s)) {
+            return Err(BadInput(format!("--settle-s {}: must be 0..=30 seconds", self.settle_s)));
+        }
+        if self.keepalive_ms > 10_000 {
+            return Err(BadInput(format!(
+                "--keepalive-ms {}: must be 0 (off) ..= 10000",
+                self.keepalive_ms
+            )));
+        }
+        if !(1..=1_000).contains(&self.state_period_ms) {
+            return Err(BadInput(format!(
+                "--state-period-ms {}: must be 1..=1000",
+                self.state_period_ms
+            )));
+        }
+        Ok(BridgeConfig {
+            settle_s: self.settle_s,
+            keepalive_s: (self.keepalive_ms > 0).then(|| self.keepalive_ms as f64 / 1000.0),
+            state_period_s: self.state_period_ms as f64 / 1000.0,
+            ..BridgeConfig::with_baud(self.baud)
+        })
+    }
+}
+
+pub fn run(args: Args) -> Result<()> {
+    omni_runtime::logging::init();
+    let robot = configs::robot(args.robot_config.as_deref())?;
+    let setup = BridgeSetup {
+        port: args.port.clone(),
+        robot,
+        config: args.bridge_config()?,
+        allow_calibration: args.allow_calibration,
+    };
+    omni_runtime::block_on(async move {
+        let node = Node::start("motor-bridge", &args.common).await?;
+        let result = omni_motor_bridge::shell::run(&node, setup).await;
+        node.close(if result.is_ok() { "done" } else { "error" }).await;
+        result
+    })?
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+
+    #[derive(Debug, Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: Args,
+    }
+
+    fn parse(extra: &[&str]) -> Args {
+        let mut argv = vec!["omni"];
+        argv.extend_from_slice(extra);
+        Cli::parse_from(argv).args
+    }
+
+    #[test]
+    fn defaults_are_the_megapi_and_the_issue() {
+        let args = parse(&[]);
+        assert_eq!(args.port, PathBuf::from("/dev/ttyUSB0"));
+        let c = args.bridge_config().unwrap();
+        assert_eq!((c.baud, c.settle_s, c.keepalive_s), (115_200, 1.0, Some(0.1)));
+        assert!(!args.allow_calibration);
+    }
+
+    #[test]
+    fn bad_flags_are_bad_input() {
+        for bad in [
+            &["--baud", "0"][..],
+            &["--settle-s", "nan"],
+            &["--settle-s", "-1"],
+            &["--keepalive-ms", "999999"],
+            &["--state-period-ms", "0"],
+        ] {
+            assert!(parse(bad).bridge_config().is_err(), "{bad:?}");
+        }
+        let off = parse(&["--keepalive-ms", "0", "--baud", "57600"]).bridge_config().unwrap();
+        assert_eq!(off.keepalive_s, None);
+        assert!((off.max_queued_s - 0.5 * 36.0 * 10.0 / 57_600.0).abs() < 1e-12);
+    }
 }

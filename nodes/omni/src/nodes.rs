@@ -1,36 +1,134 @@
 //! The node subcommands: each loads its configs, starts its node, and hands over to the node
 //! crate's Zenoh shell.
 
+use std::path::PathBuf;
+
 use anyhow::Result;
-use omni_runtime::ZenohArgs;
+use omni_runtime::{CommonArgs, Node, ZenohArgs};
 use tracing::info;
 
-#[derive(Debug, clap::Args)]
-pub struct PlannerArgs {}
+use crate::{BadInput, configs};
 
-pub fn run_planner(_args: PlannerArgs) -> Result<()> {
-    anyhow::bail!("not implemented yet")
+#[derive(Debug, clap::Args)]
+pub struct PlannerArgs {
+    /// The course (default: the built-in configs/courses/seed-sim.toml).
+    #[arg(long, value_name = "FILE")]
+    pub course: Option<PathBuf>,
+    /// Run the course this many times (0 = forever), overriding the file.
+    #[arg(long)]
+    pub loops: Option<u32>,
+    /// Start the course only once these nodes are alive (comma-separated).
+    #[arg(long, value_name = "NODE,...", value_delimiter = ',')]
+    pub wait_for: Vec<String>,
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
+/// Exits 0 when the course is done (which ends an `omni launch`).
+pub fn run_planner(args: PlannerArgs) -> Result<()> {
+    omni_runtime::logging::init();
+    let mut course = configs::course(args.course.as_deref())?;
+    if let Some(loops) = args.loops {
+        course.loops = loops;
+    }
+    let wait_for = args.wait_for;
+    serve("planner", &args.common, |node| async move {
+        if !wait_for.is_empty() {
+            let names: Vec<&str> = wait_for.iter().map(String::as_str).collect();
+            info!("waiting for {} before starting the course", names.join(", "));
+            tokio::select! {
+                r = node.wait_for(&names, std::time::Duration::from_secs(3600)) => r?,
+                _ = omni_runtime::shutdown_signal() => return Ok(node),
+            }
+        }
+        omni_planner::shell::run(&node, &course).await.map(|_| node)
+    })
 }
 
 #[derive(Debug, clap::Args)]
-pub struct ControllerArgs {}
+pub struct ControllerArgs {
+    /// Controller parameters (default: the built-in configs/controller/default.toml).
+    #[arg(long, value_name = "FILE")]
+    pub controller: Option<PathBuf>,
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
 
-pub fn run_controller(_args: ControllerArgs) -> Result<()> {
-    anyhow::bail!("not implemented yet")
+pub fn run_controller(args: ControllerArgs) -> Result<()> {
+    omni_runtime::logging::init();
+    let params = configs::controller(args.controller.as_deref())?;
+    serve("controller", &args.common, |node| async move {
+        omni_controller::shell::run(&node, params).await.map(|()| node)
+    })
 }
 
 #[derive(Debug, clap::Args)]
-pub struct EstimatorArgs {}
+pub struct EstimatorArgs {
+    /// The robot (default: the built-in configs/robot.toml).
+    #[arg(long, value_name = "FILE")]
+    pub robot_config: Option<PathBuf>,
+    /// Where the robot starts: x,y,theta (m, m, rad).
+    #[arg(long, value_name = "X,Y,THETA", default_value = "0,0,0", allow_hyphen_values = true)]
+    pub initial_pose: String,
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
 
-pub fn run_estimator(_args: EstimatorArgs) -> Result<()> {
-    anyhow::bail!("not implemented yet")
+pub fn run_estimator(args: EstimatorArgs) -> Result<()> {
+    omni_runtime::logging::init();
+    let robot = configs::robot(args.robot_config.as_deref())?;
+    let initial = configs::parse_pose(&args.initial_pose)?;
+    let estimator = omni_estimator::Estimator::new(robot.geometry, initial);
+    serve("estimator", &args.common, |node| async move {
+        omni_estimator::shell::run(&node, estimator).await.map(|()| node)
+    })
 }
 
 #[derive(Debug, clap::Args)]
-pub struct SimulatorArgs {}
+pub struct SimulatorArgs {
+    /// The robot as the drive mapping knows it (default: the built-in configs/robot.toml).
+    #[arg(long, value_name = "FILE")]
+    pub robot_config: Option<PathBuf>,
+    /// The simulated plant (default: the built-in configs/plants/ideal.toml).
+    #[arg(long, value_name = "FILE")]
+    pub plant: Option<PathBuf>,
+    /// Plant steps per second (wall time).
+    #[arg(long, default_value_t = 50.0)]
+    pub rate_hz: f64,
+    /// Where the robot starts: x,y,theta (m, m, rad).
+    #[arg(long, value_name = "X,Y,THETA", default_value = "0,0,0", allow_hyphen_values = true)]
+    pub initial_pose: String,
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
 
-pub fn run_simulator(_args: SimulatorArgs) -> Result<()> {
-    anyhow::bail!("not implemented yet")
+pub fn run_simulator(args: SimulatorArgs) -> Result<()> {
+    omni_runtime::logging::init();
+    let robot = configs::robot(args.robot_config.as_deref())?;
+    let plant = configs::plant(args.plant.as_deref())?;
+    let initial = configs::parse_pose(&args.initial_pose)?;
+    if !(args.rate_hz.is_finite() && (1.0..=1000.0).contains(&args.rate_hz)) {
+        return Err(BadInput(format!("--rate-hz {}: must be 1..=1000", args.rate_hz)).into());
+    }
+    let core = omni_simulator::SimulatorCore::new(&robot, &plant, initial);
+    let rate_hz = args.rate_hz;
+    serve("simulator", &args.common, |node| async move {
+        omni_simulator::shell::run(&node, core, rate_hz).await.map(|()| node)
+    })
+}
+
+/// Starts node `name`, runs its shell until it returns, closes the session.
+fn serve<F, Fut>(name: &str, common: &CommonArgs, shell: F) -> Result<()>
+where
+    F: FnOnce(Node) -> Fut,
+    Fut: std::future::Future<Output = Result<Node>>,
+{
+    omni_runtime::block_on(async move {
+        let node = Node::start(name, common).await?;
+        let node = shell(node).await?;
+        node.close("done").await;
+        Ok(())
+    })?
 }
 
 #[derive(Debug, clap::Args)]

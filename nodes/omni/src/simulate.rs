@@ -1,8 +1,379 @@
-//! Placeholder: being written.
+//! `omni simulate`: the whole stack in one process on a virtual clock (see [`crate::lockstep`]),
+//! run over a course until it is done, then a summary: a table (one row per waypoint: goal,
+//! steps, estimate, truth, errors), or with `--json` one JSON object. Optionally the per-step
+//! trajectory as CSV and a plot in the style of the seed's Figure 2.
+//!
+//! Every config has a built-in default (the files shipped in `configs/`), so the binary runs
+//! anywhere: course `configs/courses/seed-sim.toml`, controller `configs/controller/default.toml`,
+//! robot `configs/robot.toml`, plant `configs/plants/ideal.toml`.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context as _;
+use omni_controller::ControllerParams;
+use omni_mecanum::RobotConfig;
+use omni_mecanum::config::{self, ConfigError, Validate};
+use omni_mecanum::robot::SEED_ROBOT_TOML;
+use omni_mecanum::wrap_angle;
+use omni_planner::Course;
+use omni_protocol::Pose2;
+use omni_simulator::PlantConfig;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::BadInput;
+use crate::lockstep::{Lockstep, Outcome, Setup, StepRow};
+use crate::plot::{self, TrajectoryPlot, TrajectorySample};
+
+const SEED_SIM_COURSE: &str = include_str!("../../../configs/courses/seed-sim.toml");
+const DEFAULT_CONTROLLER: &str = include_str!("../../../configs/controller/default.toml");
+const IDEAL_PLANT: &str = include_str!("../../../configs/plants/ideal.toml");
+
+/// Simulated seconds allowed per goal before a run is declared stuck.
+const MAX_TIME_PER_GOAL_S: f64 = 120.0;
 
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Course file [default: the built-in configs/courses/seed-sim.toml].
+    #[arg(long, value_name = "FILE")]
+    pub course: Option<PathBuf>,
+    /// Controller parameters [default: the built-in configs/controller/default.toml].
+    #[arg(long, value_name = "FILE")]
+    pub controller: Option<PathBuf>,
+    /// Robot model [default: the built-in configs/robot.toml].
+    #[arg(long, value_name = "FILE")]
+    pub robot: Option<PathBuf>,
+    /// Plant: how the simulated robot differs from the model [default: the built-in
+    /// configs/plants/ideal.toml].
+    #[arg(long, value_name = "FILE")]
+    pub plant: Option<PathBuf>,
+    /// Lockstep period, seconds [default: the controller's dt_s].
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
+    pub dt: Option<f64>,
+    /// Run the course this many times (overrides the course's `loops`).
+    #[arg(long, value_name = "N")]
+    pub loops: Option<u32>,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Write every step as CSV.
+    #[arg(long, value_name = "FILE.csv")]
+    pub trajectory: Option<PathBuf>,
+    /// Draw the trajectory (SVG or PNG by extension), as the seed's Figure 2.
+    #[arg(long, value_name = "FILE.svg")]
+    pub plot: Option<PathBuf>,
+    /// Give up after this many simulated seconds [default: 120 s per goal].
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
+    pub max_time: Option<f64>,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("not implemented yet")
+/// A config file, or the built-in text when no file was given.
+fn load_or<T: DeserializeOwned + Validate>(
+    path: Option<&Path>,
+    builtin_name: &str,
+    builtin: &str,
+) -> Result<(T, String), ConfigError> {
+    match path {
+        Some(p) => Ok((config::load(p)?, p.display().to_string())),
+        None => {
+            let origin = format!("<built-in {builtin_name}>");
+            Ok((config::parse(&origin, builtin)?, origin))
+        }
+    }
+}
+
+fn bad(msg: String) -> anyhow::Error {
+    BadInput(msg).into()
+}
+
+/// The inputs of a run, checked, and where they came from.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    pub setup: Setup,
+    pub max_steps: u64,
+    pub course_origin: String,
+    pub controller_origin: String,
+    pub plant_origin: String,
+}
+
+/// Loads and checks everything `args` names (errors are exit code 2).
+pub fn prepare(args: &Args) -> anyhow::Result<Prepared> {
+    let (mut course, course_origin): (Course, _) =
+        load_or(args.course.as_deref(), "seed-sim.toml", SEED_SIM_COURSE)?;
+    let (mut controller, controller_origin): (ControllerParams, _) =
+        load_or(args.controller.as_deref(), "default.toml", DEFAULT_CONTROLLER)?;
+    let (robot, robot_origin): (RobotConfig, _) =
+        load_or(args.robot.as_deref(), "robot.toml", SEED_ROBOT_TOML)?;
+    let (plant, plant_origin): (PlantConfig, _) =
+        load_or(args.plant.as_deref(), "ideal.toml", IDEAL_PLANT)?;
+
+    if let Some(dt) = args.dt {
+        if !(dt.is_finite() && dt > 0.0 && dt <= 1.0) {
+            return Err(bad(format!("--dt: must be a period in seconds, 0 < dt <= 1, got {dt}")));
+        }
+        controller.dt_s = dt;
+    }
+    if let Some(loops) = args.loops {
+        if loops == 0 {
+            return Err(bad("--loops: must be at least 1 (0 would run forever)".into()));
+        }
+        course.loops = loops;
+    } else if course.loops == 0 {
+        return Err(bad(format!(
+            "{course_origin}: loops = 0 repeats the course forever; give --loops N to simulate N loops"
+        )));
+    }
+    // The controller must never ask for what the safety gate refuses as absurd.
+    let safety = robot.safety;
+    if controller.limits.v_max_m_s > safety.max_speed_m_s {
+        return Err(bad(format!(
+            "{controller_origin}: limits.v_max_m_s = {} exceeds safety.max_speed_m_s = {} of {robot_origin}",
+            controller.limits.v_max_m_s, safety.max_speed_m_s
+        )));
+    }
+    if controller.limits.w_max_rad_s > safety.max_wz_rad_s {
+        return Err(bad(format!(
+            "{controller_origin}: limits.w_max_rad_s = {} exceeds safety.max_wz_rad_s = {} of {robot_origin}",
+            controller.limits.w_max_rad_s, safety.max_wz_rad_s
+        )));
+    }
+    let dt_s = controller.dt_s;
+    let goals = course.waypoints.len() as f64 * f64::from(course.loops);
+    let max_time_s = match args.max_time {
+        Some(t) if t.is_finite() && t > 0.0 => t,
+        Some(t) => return Err(bad(format!("--max-time: must be a positive number, got {t}"))),
+        None => MAX_TIME_PER_GOAL_S * goals,
+    };
+    let max_steps = (max_time_s / dt_s).ceil().min(u64::MAX as f64) as u64;
+    Ok(Prepared {
+        setup: Setup { robot, controller, course, plant, dt_s, initial: Pose2::default() },
+        max_steps,
+        course_origin,
+        controller_origin,
+        plant_origin,
+    })
+}
+
+#[derive(Serialize)]
+struct JsonWaypoint {
+    goal: [f64; 3],
+    steps: u64,
+    reached: bool,
+    estimate: [f64; 3],
+    truth: [f64; 3],
+}
+
+#[derive(Serialize)]
+struct JsonFinal {
+    estimate: [f64; 3],
+    truth: [f64; 3],
+}
+
+#[derive(Serialize)]
+struct JsonSummary {
+    waypoints: Vec<JsonWaypoint>,
+    #[serde(rename = "final")]
+    final_: JsonFinal,
+    steps: u64,
+    sim_time_s: f64,
+    wall_time_s: f64,
+}
+
+fn triple(p: Pose2) -> [f64; 3] {
+    [p.x, p.y, p.theta]
+}
+
+/// Position error (cm) and heading error (deg) of `a` against `b`.
+fn errors(a: Pose2, b: Pose2) -> (f64, f64) {
+    ((a.x - b.x).hypot(a.y - b.y) * 100.0, wrap_angle(a.theta - b.theta).to_degrees().abs())
+}
+
+fn write_csv_row(out: &mut impl Write, r: &StepRow) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "{:.4},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{},{},{}",
+        r.t_s,
+        r.estimate.x,
+        r.estimate.y,
+        r.estimate.theta,
+        r.truth.x,
+        r.truth.y,
+        r.truth.theta,
+        r.twist.vx,
+        r.twist.vy,
+        r.twist.wz,
+        r.duty[0],
+        r.duty[1],
+        r.duty[2],
+        r.duty[3]
+    )
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let prepared = prepare(&args)?;
+    let mut csv = match &args.trajectory {
+        Some(path) => {
+            let file = File::create(path)
+                .map_err(|e| bad(format!("{}: cannot create: {e}", path.display())))?;
+            let mut w = BufWriter::new(file);
+            writeln!(w, "{}", plot::CSV_HEADER)
+                .with_context(|| format!("writing {}", path.display()))?;
+            Some(w)
+        }
+        None => None,
+    };
+    let mut samples: Vec<TrajectorySample> = Vec::new();
+    let mut csv_error: Option<std::io::Error> = None;
+    let want_plot = args.plot.is_some();
+
+    let sim = Lockstep::new(&prepared.setup);
+    let waypoints: Vec<Pose2> = sim.planner().goals().iter().map(|(p, _)| *p).collect();
+    let started = Instant::now();
+    let outcome = sim.run(prepared.max_steps, |row| {
+        if let Some(w) = csv.as_mut()
+            && csv_error.is_none()
+            && let Err(e) = write_csv_row(w, row)
+        {
+            csv_error = Some(e);
+        }
+        if want_plot {
+            samples.push(TrajectorySample {
+                t_s: row.t_s,
+                estimate: row.estimate,
+                truth: Some(row.truth),
+            });
+        }
+    });
+    let wall_time_s = started.elapsed().as_secs_f64();
+
+    if let (Some(path), Some(w)) = (&args.trajectory, csv.as_mut()) {
+        if let Some(e) = csv_error {
+            return Err(e).with_context(|| format!("writing {}", path.display()));
+        }
+        w.flush().with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(path) = &args.plot {
+        let name = Path::new(&prepared.course_origin)
+            .file_name()
+            .map_or_else(|| prepared.course_origin.clone(), |n| n.to_string_lossy().into_owned());
+        let title = format!("omni simulate: {name}");
+        plot::write_trajectory(path, &TrajectoryPlot { title, samples, waypoints })?;
+    }
+
+    if args.json {
+        print_json(&outcome, wall_time_s)?;
+    } else {
+        print_table(&prepared, &outcome, wall_time_s);
+    }
+    if !outcome.completed {
+        anyhow::bail!(
+            "the course did not finish within {:.1} s of simulated time ({} steps): {} of {} goals reached",
+            outcome.sim_time_s,
+            outcome.steps,
+            outcome.waypoints.iter().filter(|w| w.reached).count(),
+            prepared.setup.course.waypoints.len() as u64 * u64::from(prepared.setup.course.loops),
+        );
+    }
+    Ok(())
+}
+
+/// The `--json` object (also printed by `omni demo --json`).
+pub fn print_json(outcome: &Outcome, wall_time_s: f64) -> anyhow::Result<()> {
+    let summary = JsonSummary {
+        waypoints: outcome
+            .waypoints
+            .iter()
+            .map(|w| JsonWaypoint {
+                goal: triple(w.goal),
+                steps: w.steps,
+                reached: w.reached,
+                estimate: triple(w.estimate),
+                truth: triple(w.truth),
+            })
+            .collect(),
+        final_: JsonFinal {
+            estimate: triple(outcome.final_estimate),
+            truth: triple(outcome.final_truth),
+        },
+        steps: outcome.steps,
+        sim_time_s: outcome.sim_time_s,
+        wall_time_s,
+    };
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    serde_json::to_writer(&mut out, &summary)?;
+    writeln!(out)?;
+    Ok(())
+}
+
+fn fmt_pose(p: Pose2) -> String {
+    format!("({:7.3}, {:7.3}, {:6.3})", p.x, p.y, p.theta)
+}
+
+fn print_table(prepared: &Prepared, outcome: &Outcome, wall_time_s: f64) {
+    println!(
+        "course {}, controller {}, plant {}, dt {} s",
+        prepared.course_origin,
+        prepared.controller_origin,
+        prepared.plant_origin,
+        prepared.setup.dt_s
+    );
+    print_waypoints(outcome);
+    let reached = outcome.waypoints.iter().filter(|w| w.reached).count();
+    println!(
+        "{reached} of {} goals reached in {} steps: {:.2} s simulated in {:.3} s ({:.0} steps/s)",
+        outcome.waypoints.len(),
+        outcome.steps,
+        outcome.sim_time_s,
+        wall_time_s,
+        outcome.steps as f64 / wall_time_s.max(1e-9),
+    );
+    if outcome.refused > 0 {
+        println!("{} twists refused by the safety gate", outcome.refused);
+    }
+}
+
+/// The per-waypoint table and the final line (also printed by `omni demo`).
+pub fn print_waypoints(outcome: &Outcome) {
+    println!(
+        "{:>5}  {:<26} {:>6}  {:<26} {:<26} {:>8} {:>8} {:>8} {:>8}",
+        "#",
+        "goal (x m, y m, th rad)",
+        "steps",
+        "estimate",
+        "truth",
+        "err cm",
+        "err deg",
+        "drift cm",
+        "drift deg"
+    );
+    for (n, w) in outcome.waypoints.iter().enumerate() {
+        // Error: where the robot really is against the goal; drift: truth against estimate.
+        let (e_cm, e_deg) = errors(w.truth, w.goal);
+        let (d_cm, d_deg) = errors(w.truth, w.estimate);
+        let mark = if w.reached { "" } else { "  not reached" };
+        println!(
+            "{:>5}  {:<26} {:>6}  {:<26} {:<26} {:>8.2} {:>8.2} {:>8.2} {:>8.2}{mark}",
+            n + 1,
+            fmt_pose(w.goal),
+            w.steps,
+            fmt_pose(w.estimate),
+            fmt_pose(w.truth),
+            e_cm,
+            e_deg,
+            d_cm,
+            d_deg,
+        );
+    }
+    let (d_cm, d_deg) = errors(outcome.final_truth, outcome.final_estimate);
+    println!(
+        "final: estimate {}  truth {}  drift {:.2} cm / {:.2} deg",
+        fmt_pose(outcome.final_estimate),
+        fmt_pose(outcome.final_truth),
+        d_cm,
+        d_deg
+    );
 }

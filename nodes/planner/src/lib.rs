@@ -1,1 +1,344 @@
+//! `omni-planner`: the course of waypoints, issued to the controller one goal at a time.
+//!
+//! The core is [`Planner`]: a pure state machine (no I/O, no clock). It is told the time and the
+//! controller's [`GoalStatus`], and answers with the goal to pursue now. It advances when the
+//! controller reports `Reached`, holds the reached goal through the course's dwell (the seed stops
+//! 1 s at each waypoint), loops the course (`loops`: 1 once, 0 forever, as the seed's
+//! `while not rospy.is_shutdown()`), and reports the course done once the last waypoint of the last
+//! loop is reached (no dwell follows the very last waypoint: nothing comes after it).
+//!
+//! A course file (`configs/courses/*.toml`) is a [`Course`], loaded with
+//! [`omni_mecanum::config::load`] so every error names the file, the key and the line.
 
+pub mod shell;
+
+use std::fmt;
+
+use omni_mecanum::config::{Invalid, Validate};
+use omni_protocol::{Goal, GoalState, GoalStatus, Header, Pose2, Tolerance};
+use serde::de::value::{MapAccessDeserializer, SeqAccessDeserializer};
+use serde::de::{MapAccess, SeqAccess, Visitor};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+/// Dwell comparisons allow this much float round-off, seconds (a 1 s dwell on a 0.05 s clock
+/// must end after 20 ticks, not 21).
+const TIME_EPSILON_S: f64 = 1e-9;
+
+/// How close counts as arrived, as a course file writes it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ToleranceSpec {
+    /// On each of |dx| and |dy| (the seed's arrival test), metres.
+    pub xy_m: f64,
+    /// On |dtheta|, radians.
+    pub theta_rad: f64,
+}
+
+impl ToleranceSpec {
+    /// The seed's arrival test: |dx| < 0.2 m, |dy| < 0.2 m, |dtheta| < 0.3 rad.
+    pub const SEED: ToleranceSpec = ToleranceSpec { xy_m: 0.2, theta_rad: 0.3 };
+
+    fn validate(&self, key: &str) -> Result<(), Invalid> {
+        for (name, v) in [("xy_m", self.xy_m), ("theta_rad", self.theta_rad)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Invalid::new(
+                    format!("{key}.{name}"),
+                    format!("must be a positive number, got {v}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Default for ToleranceSpec {
+    fn default() -> Self {
+        Self::SEED
+    }
+}
+
+impl From<ToleranceSpec> for Tolerance {
+    fn from(t: ToleranceSpec) -> Self {
+        Tolerance { xy_m: t.xy_m, theta_rad: t.theta_rad }
+    }
+}
+
+/// One waypoint. In a course file either `[x, y, theta]` or
+/// `{ pose = [x, y, theta], tolerance = { xy_m = .., theta_rad = .. } }`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Waypoint {
+    /// World frame, before the course's `scale`: metres, metres, radians.
+    pub pose: Pose2,
+    /// Overrides the course's tolerance for this waypoint.
+    pub tolerance: Option<ToleranceSpec>,
+}
+
+impl Waypoint {
+    pub const fn new(x: f64, y: f64, theta: f64) -> Self {
+        Self { pose: Pose2::new(x, y, theta), tolerance: None }
+    }
+}
+
+#[derive(Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+struct DetailedWaypoint {
+    pose: [f64; 3],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    tolerance: Option<ToleranceSpec>,
+}
+
+impl<'de> Deserialize<'de> for Waypoint {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct WaypointVisitor;
+        impl<'de> Visitor<'de> for WaypointVisitor {
+            type Value = Waypoint;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str(
+                    "a waypoint [x, y, theta] or { pose = [x, y, theta], tolerance = {..} }",
+                )
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> Result<Waypoint, A::Error> {
+                let [x, y, theta] = <[f64; 3]>::deserialize(SeqAccessDeserializer::new(seq))?;
+                Ok(Waypoint::new(x, y, theta))
+            }
+            fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<Waypoint, A::Error> {
+                let w = DetailedWaypoint::deserialize(MapAccessDeserializer::new(map))?;
+                let [x, y, theta] = w.pose;
+                Ok(Waypoint { pose: Pose2::new(x, y, theta), tolerance: w.tolerance })
+            }
+        }
+        d.deserialize_any(WaypointVisitor)
+    }
+}
+
+impl Serialize for Waypoint {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let pose = [self.pose.x, self.pose.y, self.pose.theta];
+        match self.tolerance {
+            None => pose.serialize(s),
+            Some(t) => DetailedWaypoint { pose, tolerance: Some(t) }.serialize(s),
+        }
+    }
+}
+
+/// A course file: the waypoints and how to run them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Course {
+    /// Visited in order; at least one.
+    pub waypoints: Vec<Waypoint>,
+    /// Multiplies every waypoint's x and y (the seed's `k = 0.8`); headings are kept.
+    #[serde(default = "one")]
+    pub scale: f64,
+    /// Stop this long at each waypoint once reached (the seed: 1 s), seconds.
+    #[serde(default)]
+    pub dwell_s: f64,
+    /// Run the course this many times: 1 once, 0 forever.
+    #[serde(default = "one_u32")]
+    pub loops: u32,
+    /// For every waypoint without its own. Default: the seed's arrival test (0.2 m, 0.3 rad).
+    /// The controller may stop tighter than this: the tighter of the two wins.
+    #[serde(default)]
+    pub tolerance: ToleranceSpec,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn one_u32() -> u32 {
+    1
+}
+
+impl Validate for Course {
+    fn validate(&self) -> Result<(), Invalid> {
+        if self.waypoints.is_empty() {
+            return Err(Invalid::new("waypoints", "the course has no waypoints"));
+        }
+        for (i, w) in self.waypoints.iter().enumerate() {
+            let key = format!("waypoints.{i}");
+            for (name, v) in [("x", w.pose.x), ("y", w.pose.y), ("theta", w.pose.theta)] {
+                if !v.is_finite() {
+                    return Err(Invalid::new(
+                        key,
+                        format!("{name} must be a finite number, got {v}"),
+                    ));
+                }
+            }
+            if let Some(t) = w.tolerance {
+                t.validate(&format!("{key}.tolerance"))?;
+            }
+        }
+        if !(self.scale.is_finite() && self.scale > 0.0) {
+            return Err(Invalid::new(
+                "scale",
+                format!("must be a positive number, got {}", self.scale),
+            ));
+        }
+        if !(self.dwell_s.is_finite() && self.dwell_s >= 0.0) {
+            return Err(Invalid::new(
+                "dwell_s",
+                format!("must be a number >= 0, got {}", self.dwell_s),
+            ));
+        }
+        self.tolerance.validate("tolerance")
+    }
+}
+
+impl Course {
+    /// The goals in order: poses scaled, tolerances resolved.
+    pub fn goals(&self) -> Vec<(Pose2, Tolerance)> {
+        self.waypoints
+            .iter()
+            .map(|w| {
+                let pose = Pose2::new(w.pose.x * self.scale, w.pose.y * self.scale, w.pose.theta);
+                (pose, w.tolerance.unwrap_or(self.tolerance).into())
+            })
+            .collect()
+    }
+}
+
+/// What the planner wants now.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlannerOutput {
+    /// The goal to pursue: the reached goal while dwelling, the last one once done, `None` only
+    /// for a course without waypoints (which validation refuses).
+    pub goal: Option<Goal>,
+    /// `goal` differs from the previous step's: publish it now.
+    pub changed: bool,
+    /// The last waypoint of the last loop was reached.
+    pub done: bool,
+    /// Position of `goal` in the course, 0-based.
+    pub index: usize,
+    /// Waypoints in the course.
+    pub count: usize,
+    /// Loops completed before this one (0 in the first).
+    pub loop_index: u32,
+}
+
+/// The planner core.
+#[derive(Debug, Clone)]
+pub struct Planner {
+    goals: Vec<(Pose2, Tolerance)>,
+    dwell_s: f64,
+    loops: u32,
+    index: usize,
+    loop_index: u32,
+    /// Ids start at 1 (a status with id 0 means the controller has no goal) and count up
+    /// across loops and retries, so a re-sent goal is recognised and a new visit is not.
+    next_id: u32,
+    active: Option<Goal>,
+    reached_at_s: Option<f64>,
+    retry: bool,
+    done: bool,
+}
+
+impl Planner {
+    /// A planner for a validated course (see [`Course::validate`]). An empty course is done at
+    /// once.
+    pub fn new(course: &Course) -> Self {
+        let goals = course.goals();
+        Self {
+            done: goals.is_empty(),
+            goals,
+            dwell_s: course.dwell_s,
+            loops: course.loops,
+            index: 0,
+            loop_index: 0,
+            next_id: 1,
+            active: None,
+            reached_at_s: None,
+            retry: false,
+        }
+    }
+
+    /// The course's goals, scaled, in order.
+    pub fn goals(&self) -> &[(Pose2, Tolerance)] {
+        &self.goals
+    }
+
+    /// The goal being pursued (or dwelt at).
+    pub fn active(&self) -> Option<&Goal> {
+        self.active.as_ref()
+    }
+
+    pub fn is_done(&self) -> bool {
+        self.done
+    }
+
+    /// How many goals the whole run issues (retries aside), `None` for a course that loops
+    /// forever.
+    pub fn total_goals(&self) -> Option<u64> {
+        (self.loops != 0).then(|| self.goals.len() as u64 * u64::from(self.loops))
+    }
+
+    /// The controller's report, received at `now_s`. Reports on other goals (stale, or re-sent
+    /// after the planner moved on) are ignored.
+    ///
+    /// `Reached` starts the dwell (or ends the course on its last goal). `Aborted` (an e-stop hit
+    /// while driving) makes the planner re-issue the same waypoint under a new id, so the course
+    /// resumes once the e-stop is released; the controller holds it while the e-stop is engaged.
+    pub fn on_status(&mut self, status: &GoalStatus, now_s: f64) {
+        let Some(goal) = self.active else { return };
+        if status.id != goal.id || self.done {
+            return;
+        }
+        match status.state {
+            GoalState::Reached if self.reached_at_s.is_none() => {
+                self.reached_at_s = Some(now_s);
+                if goal.last {
+                    self.done = true;
+                }
+            }
+            GoalState::Aborted if self.reached_at_s.is_none() => self.retry = true,
+            _ => {}
+        }
+    }
+
+    /// The goal to pursue at `now_s`.
+    pub fn step(&mut self, now_s: f64) -> PlannerOutput {
+        let mut changed = false;
+        if !self.done {
+            if self.active.is_none() || std::mem::take(&mut self.retry) {
+                self.issue();
+                changed = true;
+            } else if let Some(t) = self.reached_at_s
+                && now_s - t >= self.dwell_s - TIME_EPSILON_S
+            {
+                self.advance();
+                self.issue();
+                changed = true;
+            }
+        }
+        PlannerOutput {
+            goal: self.active,
+            changed,
+            done: self.done,
+            index: self.index,
+            count: self.goals.len(),
+            loop_index: self.loop_index,
+        }
+    }
+
+    fn advance(&mut self) {
+        self.index += 1;
+        if self.index == self.goals.len() {
+            self.index = 0;
+            self.loop_index = self.loop_index.wrapping_add(1);
+        }
+    }
+
+    fn issue(&mut self) {
+        let Some(&(pose, tolerance)) = self.goals.get(self.index) else { return };
+        let last = self.loops != 0
+            && self.loop_index.wrapping_add(1) == self.loops
+            && self.index + 1 == self.goals.len();
+        self.active =
+            Some(Goal { header: Header::default(), id: self.next_id, pose, tolerance, last });
+        self.next_id = match self.next_id.wrapping_add(1) {
+            0 => 1,
+            id => id,
+        };
+        self.reached_at_s = None;
+    }
+}

@@ -41,6 +41,15 @@ pub struct ZenohArgs {
     /// Zenoh mode (default: client, or what the config file says).
     #[arg(long, value_enum, global = true)]
     pub mode: Option<Mode>,
+    /// Zenoh username for the router's usrpwd authentication (default: $OMNI_ZENOH_USER);
+    /// its password is read from --credentials.
+    #[arg(long, value_name = "USER", global = true)]
+    pub user: Option<String>,
+    /// File of `user:password` lines, the format of the router's dictionary_file (default:
+    /// $OMNI_ZENOH_CREDENTIALS, when a user is given). Without a user the file must hold
+    /// exactly one line.
+    #[arg(long, value_name = "FILE", global = true)]
+    pub credentials: Option<PathBuf>,
 }
 
 /// What every node takes: which robot, and how to reach Zenoh.

@@ -1,5 +1,7 @@
 //! A Zenoh session from [`ZenohArgs`].
 
+use std::path::Path;
+
 use anyhow::{Context, Result, anyhow};
 use tracing::info;
 
@@ -48,7 +50,98 @@ pub fn config(args: &ZenohArgs) -> Result<zenoh::Config> {
         // Peers must not find each other by gossip through a router either: explicit only.
         set(&mut config, "scouting/gossip/enabled", "false")?;
     }
+    let user = args.user.clone().or_else(|| env_nonempty(USER_ENV));
+    let file = match &args.credentials {
+        Some(file) => Some(file.clone()),
+        // From the environment alone the file only serves a process that knows its user: a
+        // router started from the same shell needs none.
+        None if user.is_some() => env_nonempty(CREDENTIALS_ENV).map(Into::into),
+        None => None,
+    };
+    if let Some((user, password)) = credentials(user.as_deref(), file.as_deref())? {
+        set(&mut config, "transport/auth/usrpwd/user", &json_str(&user))?;
+        set(&mut config, "transport/auth/usrpwd/password", &json_str(&password))?;
+    }
     Ok(config)
+}
+
+/// The Zenoh username when `--user` is not given.
+pub const USER_ENV: &str = "OMNI_ZENOH_USER";
+/// The credentials file when `--credentials` is not given (used only once a user is known,
+/// from `--user` or [`USER_ENV`]).
+pub const CREDENTIALS_ENV: &str = "OMNI_ZENOH_CREDENTIALS";
+
+fn env_nonempty(name: &str) -> Option<String> {
+    std::env::var(name).ok().filter(|v| !v.trim().is_empty())
+}
+
+/// The (user, password) to present: `user`'s line of `file`, or its only line without a user.
+/// Neither given: none (the config file's own `transport/auth/usrpwd`, if any, stays).
+pub fn credentials(user: Option<&str>, file: Option<&Path>) -> Result<Option<(String, String)>> {
+    let Some(file) = file else {
+        return match user {
+            Some(user) => Err(anyhow!(
+                "Zenoh user {user:?} needs a password: give --credentials FILE or set {CREDENTIALS_ENV}"
+            )),
+            None => Ok(None),
+        };
+    };
+    let text = std::fs::read_to_string(file)
+        .with_context(|| format!("cannot read credentials {}", file.display()))?;
+    let entries = parse_credentials(&text)
+        .map_err(|(line, why)| anyhow!("{}:{line}: {why}", file.display()))?;
+    match user {
+        Some(user) => entries
+            .into_iter()
+            .find(|(u, _)| u == user)
+            .map(Some)
+            .ok_or_else(|| anyhow!("{}: no line for Zenoh user {user:?}", file.display())),
+        None if entries.len() == 1 => Ok(entries.into_iter().next()),
+        None => Err(anyhow!(
+            "{} holds {} users: say which with --user or {USER_ENV}",
+            file.display(),
+            entries.len()
+        )),
+    }
+}
+
+/// `user:password` lines, parsed the way Zenoh parses its `dictionary_file` (split at the first
+/// `:`, both sides trimmed, blank lines skipped) so one file format serves both ends.
+/// Errors carry the 1-based line number.
+pub fn parse_credentials(text: &str) -> Result<Vec<(String, String)>, (usize, &'static str)> {
+    let mut entries = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() {
+            continue;
+        }
+        let (user, password) = line.split_once(':').ok_or((i + 1, "expected user:password"))?;
+        let (user, password) = (user.trim(), password.trim());
+        if user.is_empty() {
+            return Err((i + 1, "empty user"));
+        }
+        if password.is_empty() {
+            return Err((i + 1, "empty password"));
+        }
+        entries.push((user.to_owned(), password.to_owned()));
+    }
+    Ok(entries)
+}
+
+/// A JSON string literal.
+fn json_str(s: &str) -> String {
+    let mut out = String::with_capacity(s.len() + 2);
+    out.push('"');
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            c if (c as u32) < 0x20 => out.push_str(&format!("\\u{:04x}", c as u32)),
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
 }
 
 /// Opens a session, logging how it is connected.
@@ -103,6 +196,40 @@ mod tests {
         let c = config(&args).unwrap();
         assert_eq!(c.get_json("mode").unwrap(), "\"router\"");
         assert!(c.get_json("listen/endpoints").unwrap().contains("17447"));
+    }
+
+    #[test]
+    fn credentials_pick_the_users_line() {
+        let dir = std::env::temp_dir().join(format!("omni-cred-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("credentials");
+        std::fs::write(&file, "planner: p\"1\n\n operator :o:2 \n").unwrap();
+        let args = ZenohArgs {
+            user: Some("operator".into()),
+            credentials: Some(file.clone()),
+            ..Default::default()
+        };
+        let c = config(&args).unwrap();
+        assert_eq!(c.get_json("transport/auth/usrpwd/user").unwrap(), "\"operator\"");
+        let pick = |u: Option<&str>| credentials(u, Some(&file));
+        assert_eq!(pick(Some("planner")).unwrap(), Some(("planner".into(), "p\"1".into())));
+        assert_eq!(pick(Some("operator")).unwrap(), Some(("operator".into(), "o:2".into())));
+        let nobody = format!("{:#}", pick(Some("nobody")).unwrap_err());
+        assert!(nobody.contains("no line for Zenoh user \"nobody\""), "{nobody}");
+        let which = format!("{:#}", pick(None).unwrap_err());
+        assert!(which.contains("holds 2 users"), "{which}");
+        let no_file = format!("{:#}", credentials(Some("planner"), None).unwrap_err());
+        assert!(no_file.contains("--credentials"), "{no_file}");
+        assert_eq!(credentials(None, None).unwrap(), None);
+        std::fs::write(&file, "operator:o\nbroken\n").unwrap();
+        let bad = format!("{:#}", pick(Some("operator")).unwrap_err());
+        assert!(bad.contains("credentials:2: expected user:password"), "{bad}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn json_strings_are_escaped() {
+        assert_eq!(json_str("a\"b\\c\n"), r#""a\"b\\c\u000a""#);
     }
 
     #[test]

@@ -1,1 +1,377 @@
+//! `omni-simulator`: the plant that replaces the real robot.
+//!
+//! * [`PlantConfig`] (`configs/plants/*.toml`): how the simulated robot differs from the model
+//!   the rest of the stack believes (`robot.toml`): per-wheel true gain and dead zone, a
+//!   first-order motor lag, wheel slip and noise from a seeded RNG.
+//! * [`Plant`]: four duties in (what the bridge would send), the TRUE pose out, integrated
+//!   exactly (see [`Plant::step`]).
+//! * [`SimulatorCore`]: what the simulator node does in place of the motor bridge: the same
+//!   [`SafetyGate`] (newest twist, deadman, e-stop) and drive mapping as the bridge, then the
+//!   plant. It reports the [`WheelState`] the bridge would report (the nominal omegas of the
+//!   duties: what the estimator believes) and the true pose (`sim/truth`).
+//! * [`Rng`]: a tiny seeded generator (SplitMix64 + Box-Muller), so runs repeat exactly.
+//!
+//! All pure: no I/O, no clock; time comes in as arguments.
 
+pub mod shell;
+
+use omni_mecanum::config::{Invalid, Validate};
+use omni_mecanum::drive::DriveOutput;
+use omni_mecanum::robot::RobotConfig;
+use omni_mecanum::{
+    GateError, Geometry, SafetyGate, WheelCalibration, frames, integrate_body_twist,
+};
+use omni_protocol::{Header, Pose2, PoseEstimate, Twist2, Wheel, WheelState};
+use serde::{Deserialize, Serialize};
+
+/// How one simulated wheel really responds (absent: exactly as `robot.toml` says).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantWheel {
+    /// True gain / nominal gain (1.03: the wheel turns 3 % faster than `robot.toml` believes).
+    #[serde(default = "one")]
+    pub gain_scale: f64,
+    /// The true dead zone, duty units; absent: `robot.toml`'s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dead_zone_duty: Option<f64>,
+}
+
+impl Default for PlantWheel {
+    fn default() -> Self {
+        Self { gain_scale: 1.0, dead_zone_duty: None }
+    }
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// Per wheel, fl, fr, rl, rr.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantWheels {
+    pub fl: PlantWheel,
+    pub fr: PlantWheel,
+    pub rl: PlantWheel,
+    pub rr: PlantWheel,
+}
+
+impl PlantWheels {
+    /// Order fl, fr, rl, rr.
+    pub fn all(&self) -> [PlantWheel; 4] {
+        [self.fl, self.fr, self.rl, self.rr]
+    }
+}
+
+/// The fraction of the kinematic body velocity lost to wheel slip, per component (mecanum
+/// rollers slip more when strafing than when driving straight).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Slip {
+    pub vx: f64,
+    pub vy: f64,
+    pub wz: f64,
+}
+
+/// Random variation of the wheels.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Noise {
+    /// Standard deviation of a multiplicative factor on each wheel's true omega, drawn afresh
+    /// for each wheel at each step (0.02: about 2 % speed ripple).
+    pub omega_rel: f64,
+}
+
+/// `configs/plants/*.toml`. An empty file is the ideal plant: the nominal model exactly.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantConfig {
+    /// RNG seed: the same seed, the same run.
+    #[serde(default)]
+    pub seed: u64,
+    /// First-order motor lag time constant, seconds (0: the wheels follow the duty at once).
+    #[serde(default)]
+    pub motor_lag_s: f64,
+    /// With a lag, each step is integrated in this many pieces (see [`Plant::step`]).
+    #[serde(default = "default_lag_pieces")]
+    pub lag_pieces: u32,
+    #[serde(default)]
+    pub wheels: PlantWheels,
+    #[serde(default)]
+    pub slip: Slip,
+    #[serde(default)]
+    pub noise: Noise,
+}
+
+fn default_lag_pieces() -> u32 {
+    8
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            motor_lag_s: 0.0,
+            lag_pieces: default_lag_pieces(),
+            wheels: PlantWheels::default(),
+            slip: Slip::default(),
+            noise: Noise::default(),
+        }
+    }
+}
+
+impl Validate for PlantConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        let finite_in = |key: &str, v: f64, lo: f64, hi: f64, what: &str| {
+            if v.is_finite() && v >= lo && v < hi {
+                Ok(())
+            } else {
+                Err(Invalid::new(key, format!("must be {what}, got {v}")))
+            }
+        };
+        finite_in("motor_lag_s", self.motor_lag_s, 0.0, 10.0, "0 <= lag < 10 s")?;
+        if !(1..=1000).contains(&self.lag_pieces) {
+            return Err(Invalid::new(
+                "lag_pieces",
+                format!("must be 1..=1000, got {}", self.lag_pieces),
+            ));
+        }
+        for (wheel, w) in Wheel::ALL.iter().zip(self.wheels.all()) {
+            if !(w.gain_scale.is_finite() && w.gain_scale > 0.0) {
+                return Err(Invalid::new(
+                    format!("wheels.{wheel}.gain_scale"),
+                    format!("must be a positive number, got {}", w.gain_scale),
+                ));
+            }
+            if let Some(dz) = w.dead_zone_duty {
+                finite_in(
+                    &format!("wheels.{wheel}.dead_zone_duty"),
+                    dz,
+                    0.0,
+                    255.0,
+                    "0 <= dead zone < 255",
+                )?;
+            }
+        }
+        finite_in("slip.vx", self.slip.vx, 0.0, 1.0, "a fraction 0 <= slip < 1")?;
+        finite_in("slip.vy", self.slip.vy, 0.0, 1.0, "a fraction 0 <= slip < 1")?;
+        finite_in("slip.wz", self.slip.wz, 0.0, 1.0, "a fraction 0 <= slip < 1")?;
+        finite_in("noise.omega_rel", self.noise.omega_rel, 0.0, 1.0, "0 <= noise < 1")
+    }
+}
+
+/// SplitMix64 (Steele, Lea, Flood 2014), with Box-Muller normals: small, fast, and the same
+/// sequence on every machine.
+#[derive(Debug, Clone)]
+pub struct Rng {
+    state: u64,
+    spare_normal: Option<f64>,
+}
+
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Self { state: seed, spare_normal: None }
+    }
+
+    pub fn next_u64(&mut self) -> u64 {
+        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// Standard normal (mean 0, standard deviation 1).
+    pub fn normal(&mut self) -> f64 {
+        if let Some(z) = self.spare_normal.take() {
+            return z;
+        }
+        let u1 = 1.0 - self.uniform(); // (0, 1]: ln stays finite
+        let u2 = self.uniform();
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        self.spare_normal = Some(r * s);
+        r * c
+    }
+}
+
+/// The simulated robot body: true wheel response and true pose.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    geometry: Geometry,
+    /// The true calibration of each wheel.
+    calibration: [WheelCalibration; 4],
+    motor_lag_s: f64,
+    lag_pieces: u32,
+    /// 1 - slip, per body component.
+    keep: Twist2,
+    noise_rel: f64,
+    rng: Rng,
+    /// True wheel speeds now, rad/s (the lag's state).
+    omega: [f64; 4],
+    pose: Pose2,
+}
+
+impl Plant {
+    /// The plant `config` describes, built on the nominal robot, at rest at `initial`.
+    pub fn new(robot: &RobotConfig, config: &PlantConfig, initial: Pose2) -> Self {
+        let nominal = robot.drive_model().calibration;
+        let calibration = std::array::from_fn(|i| {
+            let w = config.wheels.all()[i];
+            WheelCalibration {
+                gain_rad_s_per_duty: nominal[i].gain_rad_s_per_duty * w.gain_scale,
+                dead_zone_duty: w.dead_zone_duty.unwrap_or(nominal[i].dead_zone_duty),
+            }
+        });
+        let s = config.slip;
+        Self {
+            geometry: robot.geometry,
+            calibration,
+            motor_lag_s: config.motor_lag_s,
+            lag_pieces: config.lag_pieces.max(1),
+            keep: Twist2::new(1.0 - s.vx, 1.0 - s.vy, 1.0 - s.wz),
+            noise_rel: config.noise.omega_rel,
+            rng: Rng::new(config.seed),
+            omega: [0.0; 4],
+            pose: initial,
+        }
+    }
+
+    /// The true pose.
+    pub fn pose(&self) -> Pose2 {
+        self.pose
+    }
+
+    /// Puts the robot somewhere, at rest.
+    pub fn reset(&mut self, pose: Pose2) {
+        self.pose = pose;
+        self.omega = [0.0; 4];
+    }
+
+    /// True wheel speeds now, rad/s.
+    pub fn omega(&self) -> [f64; 4] {
+        self.omega
+    }
+
+    /// The true body twist now (wheel speeds through the kinematics, less slip).
+    pub fn body_twist(&self) -> Twist2 {
+        self.slipped(self.geometry.forward(self.omega))
+    }
+
+    /// The true world twist now.
+    pub fn world_twist(&self) -> Twist2 {
+        frames::body_to_world(self.pose.theta, self.body_twist())
+    }
+
+    /// Holds `duty` (kinematic sign convention, fl, fr, rl, rr: the wiring signs are a matter
+    /// of the wire) for `dt_s` and returns the true pose at the end.
+    ///
+    /// Each wheel's target speed is its true calibration of the duty (gain, dead zone) times a
+    /// noise factor drawn once per step. Without lag the wheels are at the target at once and
+    /// the body twist is constant: one exact SE(2) step. With a lag the wheel speeds follow
+    /// `omega' = (target - omega) / lag` in closed form, and the pose is integrated in
+    /// `lag_pieces` pieces, each an exact SE(2) step at that piece's exact mean wheel speed: the
+    /// wheel speeds carry no error, the pose only the (second-order, sub-micrometre at 20 Hz
+    /// and 8 pieces) error of holding each piece's twist at its mean.
+    pub fn step(&mut self, duty: [i16; 4], dt_s: f64) -> Pose2 {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return self.pose;
+        }
+        let mut target: [f64; 4] = std::array::from_fn(|i| self.calibration[i].omega(duty[i]));
+        if self.noise_rel > 0.0 {
+            for t in &mut target {
+                *t *= 1.0 + self.noise_rel * self.rng.normal();
+            }
+        }
+        if self.motor_lag_s <= 0.0 {
+            self.omega = target;
+            self.pose = integrate_body_twist(self.pose, self.body_twist(), dt_s);
+            return self.pose;
+        }
+        let h = dt_s / f64::from(self.lag_pieces);
+        let decay = (-h / self.motor_lag_s).exp();
+        // Mean of target + (omega0 - target) * e^(-t/lag) over a piece: the transient's share.
+        let mean_share = self.motor_lag_s / h * (1.0 - decay);
+        for _ in 0..self.lag_pieces {
+            let mean: [f64; 4] =
+                std::array::from_fn(|i| target[i] + (self.omega[i] - target[i]) * mean_share);
+            self.omega = std::array::from_fn(|i| target[i] + (self.omega[i] - target[i]) * decay);
+            let body = self.slipped(self.geometry.forward(mean));
+            self.pose = integrate_body_twist(self.pose, body, h);
+        }
+        self.pose
+    }
+
+    fn slipped(&self, t: Twist2) -> Twist2 {
+        Twist2::new(t.vx * self.keep.vx, t.vy * self.keep.vy, t.wz * self.keep.wz)
+    }
+}
+
+/// One simulator step's reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimStep {
+    /// What the bridge would report for the duties applied from the step's start: the duties
+    /// and their nominal omegas (`robot.toml`'s model, what the estimator believes). Header left
+    /// default: the shell's publisher stamps it.
+    pub wheels: WheelState,
+    /// The true pose at the step's end, with the true world twist.
+    pub truth: PoseEstimate,
+}
+
+/// The simulator node's core: safety gate + drive mapping (as the bridge) + plant.
+#[derive(Debug, Clone)]
+pub struct SimulatorCore {
+    gate: SafetyGate,
+    plant: Plant,
+}
+
+impl SimulatorCore {
+    pub fn new(robot: &RobotConfig, plant: &PlantConfig, initial: Pose2) -> Self {
+        Self {
+            gate: SafetyGate::new(robot.drive_model(), robot.safety),
+            plant: Plant::new(robot, plant, initial),
+        }
+    }
+
+    /// A body twist received at `now_s`. A refused twist (non-finite, absurd, e-stopped) zeroes
+    /// the wheels, exactly as on the bridge.
+    pub fn on_twist(&mut self, twist: Twist2, now_s: f64) -> Result<(), GateError> {
+        self.gate.on_twist(twist, now_s)
+    }
+
+    /// E-stop engaged (latches) or released.
+    pub fn on_estop(&mut self, engaged: bool, reason: &str) {
+        self.gate.on_estop(engaged, reason);
+    }
+
+    /// Runs the plant from `now_s` for `dt_s` with the duties the gate allows at `now_s`.
+    pub fn step(&mut self, now_s: f64, dt_s: f64) -> SimStep {
+        let out: DriveOutput = self.gate.output(now_s);
+        self.plant.step(out.duty, dt_s);
+        SimStep {
+            wheels: WheelState { header: Header::default(), omega: out.omega, duty: out.duty },
+            truth: PoseEstimate {
+                header: Header::default(),
+                pose: self.plant.pose(),
+                twist: self.plant.world_twist(),
+            },
+        }
+    }
+
+    pub fn gate(&self) -> &SafetyGate {
+        &self.gate
+    }
+
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    pub fn plant_mut(&mut self) -> &mut Plant {
+        &mut self.plant
+    }
+}

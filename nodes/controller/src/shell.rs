@@ -1,0 +1,56 @@
+//! The controller's Zenoh shell.
+//!
+//! It steps the core on every new pose (so a pose reaches the wheels in well under a
+//! millisecond) and at least once per `dt_s` without one (so a stale pose is noticed and the
+//! twist goes to zero), and on every e-stop change. Each step publishes the twist and the
+//! status. On shutdown it publishes one zero twist.
+
+use std::time::Duration;
+
+use anyhow::Result;
+use omni_protocol::{EStop, Goal, GoalStatus, Header, PoseEstimate, Twist2, TwistCmd};
+use omni_runtime::Node;
+use tokio::time::Instant;
+use tracing::info;
+
+use crate::{Controller, ControllerParams};
+
+pub async fn run(node: &Node, params: ControllerParams) -> Result<()> {
+    let mut controller = Controller::new(params);
+    let mut goals = node.latest::<Goal>().await?;
+    let mut poses = node.latest::<PoseEstimate>().await?;
+    let mut estops = node.subscriber::<EStop>().await?;
+    let twists = node.publisher::<TwistCmd>().await?;
+    let statuses = node.publisher::<GoalStatus>().await?;
+    let clock = *node.clock();
+    let period = Duration::from_secs_f64(params.dt_s);
+    let mut next_tick = Instant::now() + period;
+    let mut last_hold = None;
+    let shutdown = omni_runtime::shutdown_signal();
+    tokio::pin!(shutdown);
+    loop {
+        tokio::select! {
+            _ = &mut shutdown => break,
+            Some(goal) = goals.changed() => {
+                controller.on_goal(&goal.msg);
+                continue;
+            }
+            Some(pose) = poses.changed() => controller.on_pose(&pose.msg, clock.at_s(pose.received)),
+            Some(estop) = estops.recv() => controller.on_estop(estop.msg.engaged),
+            () = tokio::time::sleep_until(next_tick) => {}
+        }
+        let out = controller.step(clock.now_s());
+        next_tick = Instant::now() + period;
+        twists.put(TwistCmd { header: Header::default(), twist: out.twist }).await?;
+        statuses.put(out.status).await?;
+        if out.status.hold != last_hold {
+            last_hold = out.status.hold;
+            match last_hold {
+                Some(hold) => info!(?hold, "holding at zero"),
+                None => info!(goal = out.status.id, "driving"),
+            }
+        }
+    }
+    twists.put(TwistCmd { header: Header::default(), twist: Twist2::ZERO }).await?;
+    Ok(())
+}

@@ -1,0 +1,377 @@
+//! The motor bridge as a real `omni motor-bridge` process, against the MegaPi emulator on a pty
+//! (in this process, so its records and the test share one clock). Each test has its own
+//! router port, robot name and pty link path, and kills its children on every path.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use omni_mecanum::RobotConfig;
+use omni_motor_bridge::emulator::{Emulator, EmulatorConfig, MotorRecord};
+use omni_protocol::codec::{Message, encode};
+use omni_protocol::{EStop, Header, Pose2, PoseEstimate, Twist2, TwistCmd, WheelState};
+use omni_runtime::Node;
+use omni_tests::{Proc, Stack, eventually, workspace};
+
+/// The seed robot's MegaPi ports, in the order the seed's `setFourMotors` sends to them.
+const SEED_PORTS: [u8; 4] = [11, 2, 3, 10];
+const STARTUP: Duration = Duration::from_secs(60);
+const TIMEOUT: Duration = Duration::from_secs(10);
+
+/// A pty link path no other test uses.
+fn link_path(name: &str) -> PathBuf {
+    static N: AtomicU32 = AtomicU32::new(0);
+    let dir = workspace().join("target").join("omni-tests");
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(format!("megapi-{}-{}-{name}", std::process::id(), N.fetch_add(1, Ordering::Relaxed)))
+}
+
+fn emulator(link: &PathBuf) -> Emulator {
+    Emulator::start(EmulatorConfig { link_path: Some(link.clone()), ..EmulatorConfig::default() })
+        .unwrap()
+}
+
+/// Port -> duty of the last frame of each port from `records[from..]`.
+fn duties_after(records: &[MotorRecord], from: usize) -> BTreeMap<u8, i16> {
+    records.iter().skip(from).map(|r| (r.port, r.duty)).collect()
+}
+
+fn all_zero(duties: &BTreeMap<u8, i16>) -> bool {
+    duties.len() == 4 && duties.values().all(|&d| d == 0)
+}
+
+fn any_nonzero(records: &[MotorRecord], from: usize) -> bool {
+    records.iter().skip(from).any(|r| r.duty != 0)
+}
+
+/// A router, a bridge on an emulated board, and (in the test) a Zenoh node to command it.
+struct Rig {
+    // Dropped in this order: processes first, then the test's session, then the board.
+    stack: Stack,
+    zenoh: Zenoh,
+    emu: Option<Emulator>,
+    link: PathBuf,
+}
+
+impl Rig {
+    fn new(name: &str, bridge_args: &[&str]) -> Rig {
+        let link = link_path(name);
+        let emu = emulator(&link);
+        let mut stack = Stack::new(name);
+        let port = link.to_string_lossy().into_owned();
+        let mut args = vec!["--port", &port, "--settle-s", "0"];
+        args.extend_from_slice(bridge_args);
+        stack.node("motor-bridge", &args);
+        // The bridge zeroes all four motors before anything else.
+        let (ok, records) = emu.wait_for(STARTUP, |r| r.len() >= 4);
+        assert!(ok, "the bridge never wrote: {}", stack.procs[0].log());
+        assert_eq!(
+            records[..4].iter().map(|r| (r.port, r.duty)).collect::<Vec<_>>(),
+            vec![(3, 0), (2, 0), (11, 0), (10, 0)],
+            "zeros first"
+        );
+        let zenoh = Zenoh::new(&stack);
+        Rig { stack, zenoh, emu: Some(emu), link }
+    }
+
+    fn emu(&self) -> &Emulator {
+        self.emu.as_ref().expect("the board is plugged in")
+    }
+
+    fn bridge(&mut self) -> &mut Proc {
+        self.stack.proc("motor-bridge").expect("the bridge was started")
+    }
+
+    /// Waits until a nonzero duty arrives after record `from`.
+    fn wait_moving(&self, from: usize) -> Vec<MotorRecord> {
+        let (ok, records) = self.emu().wait_for(TIMEOUT, |r| any_nonzero(r, from));
+        assert!(ok, "the motors never moved");
+        records
+    }
+}
+
+/// The test's own Zenoh node: twists at 50 Hz while `drive` is set, e-stops, raw samples.
+struct Zenoh {
+    rt: tokio::runtime::Runtime,
+    node: Option<Node>,
+    twist: tokio::sync::watch::Sender<Option<Twist2>>,
+    twists_sent: Arc<AtomicU64>,
+    wheel_states: Arc<AtomicU64>,
+}
+
+impl Zenoh {
+    fn new(stack: &Stack) -> Zenoh {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .unwrap();
+        let node = rt.block_on(Node::start("test", &stack.client_args())).unwrap();
+        let publisher = rt.block_on(node.publisher::<TwistCmd>()).unwrap();
+        let (twist, mut rx) = tokio::sync::watch::channel(None::<Twist2>);
+        let twists_sent = Arc::new(AtomicU64::new(0));
+        let sent = twists_sent.clone();
+        rt.spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_millis(20));
+            loop {
+                tokio::select! {
+                    _ = tick.tick() => {}
+                    r = rx.changed() => if r.is_err() { return },
+                }
+                let current = *rx.borrow_and_update();
+                if let Some(t) = current {
+                    let _ = publisher.put(TwistCmd { header: Header::default(), twist: t }).await;
+                    sent.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        });
+        let wheel_states = Arc::new(AtomicU64::new(0));
+        let count = wheel_states.clone();
+        let mut states = rt.block_on(node.subscriber::<WheelState>()).unwrap();
+        rt.spawn(async move {
+            while states.recv().await.is_some() {
+                count.fetch_add(1, Ordering::Relaxed);
+            }
+        });
+        Zenoh { rt, node: Some(node), twist, twists_sent, wheel_states }
+    }
+
+    fn node(&self) -> &Node {
+        self.node.as_ref().expect("open until drop")
+    }
+
+    /// Publish `twist` every 20 ms from now on (`None`: stop publishing).
+    fn drive(&self, twist: Option<Twist2>) {
+        self.twist.send_replace(twist);
+    }
+
+    fn estop(&self, engaged: bool) {
+        self.rt.block_on(async {
+            let p = self.node().publisher::<EStop>().await.unwrap();
+            // It latches: repeats are harmless, and the first may go before the route exists.
+            for _ in 0..5 {
+                p.put(EStop::new(Header::default(), engaged, "test")).await.unwrap();
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        });
+    }
+
+    /// Puts raw bytes with an encoding on the robot's `cmd/twist`.
+    fn put_raw_twist(&self, bytes: Vec<u8>, encoding: &'static str) {
+        let key = self.node().robot().key(TwistCmd::TOPIC).to_string();
+        self.rt.block_on(async {
+            self.node().session().put(key, bytes).encoding(encoding).await.unwrap();
+        });
+    }
+}
+
+impl Drop for Zenoh {
+    fn drop(&mut self) {
+        self.drive(None);
+        if let Some(node) = self.node.take() {
+            self.rt.block_on(node.close("test"));
+        }
+    }
+}
+
+/// The seed's `robot_follow_point`, by hand: `Omega = A v * calibration_parameters`, then
+/// `setFourMotors(-Omega[2], Omega[1], -Omega[0], Omega[3])` on a class that sends its four
+/// arguments to ports 11, 2, 3, 10, rounded. Port -> duty.
+fn seed_frames(vx: f64, vy: f64, omega: f64) -> BTreeMap<u8, i16> {
+    let (l, r) = (0.1354, 0.0305);
+    let a = [[1.0, -1.0, -l], [1.0, 1.0, l], [1.0, 1.0, -l], [1.0, -1.0, l]];
+    let calibration_parameters = 100.0 / 14.1124;
+    let big: Vec<f64> = a
+        .iter()
+        .map(|row| (row[0] * vx + row[1] * vy + row[2] * omega) / r * calibration_parameters)
+        .collect();
+    let args = [-big[2], big[1], -big[0], big[3]];
+    SEED_PORTS.iter().zip(args).map(|(&p, d)| (p, d.round() as i16)).collect()
+}
+
+#[test]
+fn frames_on_the_wire_are_what_the_seed_sends() {
+    let rig = Rig::new("seed", &[]);
+    for (vx, vy, wz) in [
+        (0.3, 0.0, 0.0),
+        (0.0, 0.2, 0.0),
+        (0.0, 0.0, 0.698),
+        (0.1, -0.15, 0.3),
+        (-0.2, 0.05, -0.5),
+        (0.12, 0.12, 0.0),
+    ] {
+        let expected = seed_frames(vx, vy, wz);
+        rig.zenoh.drive(Some(Twist2::new(vx, vy, wz)));
+        let (ok, records) = rig.emu().wait_for(TIMEOUT, |r| {
+            let n = r.len();
+            n >= 4 && duties_after(r, n - 4) == expected
+        });
+        let n = records.len();
+        assert!(ok, "twist ({vx}, {vy}, {wz}): got {:?}, seed {expected:?}", duties_after(&records, n.saturating_sub(4)));
+    }
+}
+
+#[test]
+fn deadman_zeroes_the_wire_after_the_twist_publisher_is_killed() {
+    // No keepalive: then the last nonzero frame is the last twist's own write, and the time from
+    // it to the zeros is the deadman's, measured on the board's side of the wire.
+    let mut rig = Rig::new("deadman", &["--keepalive-ms", "0"]);
+    let timeout_s = RobotConfig::seed().safety.command_timeout_s;
+    let common = rig.stack.common_args();
+    let mut args = vec!["drive", "--vx", "0.2", "--duration", "60", "--rate", "50"];
+    args.extend(common.iter().map(String::as_str));
+    let mut drive = omni_tests::spawn("drive", &args, &[]);
+    let start = rig.emu().records().len();
+    let (ok, _) = rig.emu().wait_for(STARTUP, |r| any_nonzero(r, start));
+    assert!(ok, "omni drive never moved the motors:\n{}", drive.log());
+    // Several twists' worth of frames, then kill -9: no goodbye zero from the publisher.
+    let moving = rig.emu().records().len();
+    assert!(rig.emu().wait_for(TIMEOUT, |r| r.len() >= moving + 20).0);
+    let killed_at = Instant::now();
+    drive.kill9();
+    let (ok, records) = rig.emu().wait_for(TIMEOUT, |r| {
+        r.iter().rposition(|m| m.duty != 0).is_some_and(|last| all_zero(&duties_after(r, last + 1)))
+    });
+    assert!(ok, "the motors were never zeroed:\n{}", rig.bridge().log());
+    let last_nonzero = records.iter().rposition(|m| m.duty != 0).unwrap();
+    // All four ports are zero once the last of them got its zero frame.
+    let zeroed_at = records[last_nonzero + 1..]
+        .iter()
+        .scan(BTreeMap::new(), |seen, r| {
+            seen.insert(r.port, r.duty);
+            Some((all_zero(seen), r.at))
+        })
+        .find_map(|(zero, at)| zero.then_some(at))
+        .unwrap();
+    let after_last_command = zeroed_at.duration_since(records[last_nonzero].at).as_secs_f64();
+    let after_kill = zeroed_at.saturating_duration_since(killed_at).as_secs_f64();
+    eprintln!("deadman: zeros {after_last_command:.4} s after the last command frame, {after_kill:.4} s after kill -9");
+    assert!(
+        after_last_command <= timeout_s + 0.020,
+        "zeros {after_last_command:.4} s after the last command: more than command_timeout + 20 ms"
+    );
+    assert!(rig.bridge().is_running());
+}
+
+#[test]
+fn estop_latches_until_released() {
+    let mut rig = Rig::new("estop", &[]);
+    rig.zenoh.drive(Some(Twist2::new(0.2, 0.0, 0.1)));
+    rig.wait_moving(4);
+    let before = rig.emu().records().len();
+    rig.zenoh.estop(true);
+    let (ok, records) = rig.emu().wait_for(TIMEOUT, |r| all_zero(&duties_after(r, before)));
+    assert!(ok, "e-stop did not zero the motors");
+    // Twists keep coming (every 20 ms): they are ignored while latched.
+    let zeroed = records.len();
+    let sent = rig.zenoh.twists_sent.load(Ordering::Relaxed);
+    let (moved, records) = rig.emu().wait_for(Duration::from_millis(600), |r| any_nonzero(r, zeroed));
+    assert!(!moved, "a twist moved a motor through a latched e-stop");
+    assert!(rig.zenoh.twists_sent.load(Ordering::Relaxed) >= sent + 20, "twists kept coming");
+    assert!(records.len() > zeroed, "the keepalive repeats the zeros");
+    rig.zenoh.estop(false);
+    rig.wait_moving(records.len());
+    assert!(rig.bridge().is_running());
+}
+
+#[test]
+fn sigterm_leaves_zeros_last_on_the_wire() {
+    let mut rig = Rig::new("sigterm", &[]);
+    rig.zenoh.drive(Some(Twist2::new(0.25, 0.0, 0.0)));
+    rig.wait_moving(4);
+    rig.bridge().signal(libc::SIGTERM);
+    let status = rig.bridge().wait_exit(TIMEOUT).expect("the bridge did not stop on SIGTERM");
+    assert!(status.success(), "{status}\n{}", rig.bridge().log());
+    let records = rig.emu().records();
+    let n = records.len();
+    let last: Vec<(u8, i16)> = records[n - 4..].iter().map(|r| (r.port, r.duty)).collect();
+    assert_eq!(last, vec![(3, 0), (2, 0), (11, 0), (10, 0)], "zeros last on the wire");
+    assert!(rig.bridge().log().contains("motors zeroed, port closed"));
+}
+
+/// Undecodable or refused samples on `cmd/twist`, each with the right type's encoding unless
+/// said otherwise.
+fn garbage() -> Vec<(Vec<u8>, &'static str)> {
+    let twist = |t: Twist2| encode(&TwistCmd { header: Header::default(), twist: t });
+    let mut nan = twist(Twist2::new(0.3, 0.0, 0.0));
+    let n = nan.len();
+    nan[n - 8..].copy_from_slice(&f64::NAN.to_le_bytes());
+    let pose = encode(&PoseEstimate {
+        header: Header::default(),
+        pose: Pose2::new(1.0, 2.0, 3.0),
+        twist: Twist2::ZERO,
+    });
+    let valid = twist(Twist2::new(0.3, 0.0, 0.0));
+    vec![
+        (vec![0xff; 7], TwistCmd::ENCODING),
+        (vec![], TwistCmd::ENCODING),
+        (valid[..valid.len() - 3].to_vec(), TwistCmd::ENCODING),
+        (nan, TwistCmd::ENCODING),
+        // Decodes, but absurd: refused by the sanity bound.
+        (twist(Twist2::new(50.0, 0.0, 0.0)), TwistCmd::ENCODING),
+        (twist(Twist2::new(0.0, 0.0, f64::INFINITY)), TwistCmd::ENCODING),
+        // A pose on the twist key, and a twist under another type's name.
+        (pose, PoseEstimate::ENCODING),
+        (valid, WheelState::ENCODING),
+    ]
+}
+
+#[test]
+fn garbage_on_cmd_twist_gives_nothing_but_zeros() {
+    let mut rig = Rig::new("garbage", &[]);
+    let samples = garbage();
+    for _ in 0..10 {
+        for (bytes, encoding) in &samples {
+            rig.zenoh.put_raw_twist(bytes.clone(), encoding);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    eventually("the bridge to log the bad samples", TIMEOUT, || {
+        rig.bridge().log().contains("motors zeroed")
+    });
+    let records = rig.emu().records();
+    assert!(records.len() > 4, "the keepalive went on");
+    assert!(records.iter().all(|r| r.duty == 0), "garbage moved a motor: {records:?}");
+    assert!(rig.bridge().is_running());
+
+    // While good twists flow (faster than the deadman), garbage still stops the motors.
+    rig.zenoh.drive(Some(Twist2::new(0.2, 0.0, 0.0)));
+    let moving = rig.wait_moving(records.len()).len();
+    let (bytes, encoding) = samples[0].clone();
+    let deadline = Instant::now() + TIMEOUT;
+    loop {
+        rig.zenoh.put_raw_twist(bytes.clone(), encoding);
+        if rig.emu().wait_for(Duration::from_millis(50), |r| all_zero(&duties_after(r, moving))).0 {
+            break;
+        }
+        assert!(Instant::now() < deadline, "garbage among good twists never stopped the motors");
+    }
+}
+
+#[test]
+fn unplugged_board_is_retried_and_zeroed_first_when_back() {
+    let mut rig = Rig::new("unplug", &[]);
+    rig.zenoh.drive(Some(Twist2::new(0.2, 0.0, 0.0)));
+    rig.wait_moving(4);
+    // Pull the cable: the pty master goes away.
+    drop(rig.emu.take());
+    eventually("the bridge to notice the unplugged board", TIMEOUT, || {
+        rig.bridge().log().contains("serial link lost")
+    });
+    // It keeps publishing the wheel state, keeps running, keeps retrying.
+    let states = rig.zenoh.wheel_states.load(Ordering::Relaxed);
+    eventually("state/wheels while unplugged", TIMEOUT, || {
+        rig.zenoh.wheel_states.load(Ordering::Relaxed) >= states + 5
+    });
+    assert!(rig.bridge().is_running());
+    // Plug a board in at the same path: zeros first, then the live twist again.
+    rig.emu = Some(emulator(&rig.link));
+    let records = rig.wait_moving(0);
+    let first: Vec<(u8, i16)> = records[..4].iter().map(|r| (r.port, r.duty)).collect();
+    assert_eq!(first, vec![(3, 0), (2, 0), (11, 0), (10, 0)], "zeros first after reconnecting");
+    assert!(rig.bridge().is_running());
+    let log = rig.bridge().log();
+    assert_eq!(log.matches("port open; zeroing the motors").count(), 2, "{log}");
+}

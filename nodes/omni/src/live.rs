@@ -1,0 +1,257 @@
+//! What the live tools (`topics`, `echo`, `hz`, `record`) share: naming keys on the command
+//! line, taking raw samples off Zenoh, and printing them.
+
+use std::fmt::Write as _;
+
+use omni_protocol::codec::AnyMessage;
+use omni_protocol::{RobotName, Topic};
+
+use crate::BadInput;
+
+/// Short names for a robot's topics: `omni echo pose` is `omni echo state/pose`.
+pub const ALIASES: [(&str, Topic); 8] = [
+    ("pose", Topic::StatePose),
+    ("wheels", Topic::StateWheels),
+    ("twist", Topic::CmdTwist),
+    ("estop", Topic::CmdEStop),
+    ("wheel_duty", Topic::CmdWheelDuty),
+    ("goal", Topic::PlanGoal),
+    ("status", Topic::PlanStatus),
+    ("truth", Topic::SimTruth),
+];
+
+/// The key expression a command-line argument names:
+/// * `omni/...` is taken as it is (wildcards allowed);
+/// * `/anything` is an absolute key expression without the leading slash;
+/// * a short name (`pose`, `twist`, ...) or a topic (`state/pose`) or any relative key
+///   expression (`state/*`, `**`) is under `omni/<robot>/`.
+pub fn resolve_key(arg: &str, robot: &RobotName) -> Result<String, BadInput> {
+    let arg = arg.trim();
+    let expr = if arg.starts_with("omni/") || arg == "omni" {
+        arg.to_owned()
+    } else if let Some(abs) = arg.strip_prefix('/') {
+        abs.to_owned()
+    } else if let Some((_, topic)) = ALIASES.iter().find(|(a, _)| *a == arg) {
+        robot.key(*topic).to_string()
+    } else if arg.contains('/') || arg.contains('*') {
+        format!("omni/{robot}/{arg}")
+    } else {
+        let short: Vec<&str> = ALIASES.iter().map(|(a, _)| *a).collect();
+        return Err(BadInput(format!(
+            "{arg:?} is not a key: give a short name ({}), a topic such as state/pose, or a key \
+             expression such as omni/{robot}/**",
+            short.join(", ")
+        )));
+    };
+    zenoh::key_expr::KeyExpr::try_from(expr.clone())
+        .map_err(|e| BadInput(format!("{arg:?} -> {expr:?} is not a valid Zenoh key expression: {e}")))?;
+    Ok(expr)
+}
+
+/// One sample as the tools see it.
+#[derive(Debug, Clone)]
+pub struct RawSample {
+    pub key: String,
+    /// The Zenoh encoding as a string (`application/x-omni-bincode;omni.TwistCmd/1`).
+    pub encoding: String,
+    pub payload: Vec<u8>,
+    /// Wall-clock receive time, ns since the Unix epoch.
+    pub received_ns: u64,
+}
+
+impl RawSample {
+    /// Copies what the tools need out of a Zenoh sample, stamping the receive time now.
+    pub fn from_zenoh(sample: &zenoh::sample::Sample) -> RawSample {
+        RawSample {
+            received_ns: omni_runtime::clock::wall_ns(),
+            key: sample.key_expr().as_str().to_owned(),
+            encoding: sample.encoding().to_string(),
+            payload: sample.payload().to_bytes().into_owned(),
+        }
+    }
+
+    pub fn decode(&self) -> Result<AnyMessage, String> {
+        AnyMessage::decode(&self.encoding, &self.payload).map_err(|e| e.to_string())
+    }
+}
+
+/// Lowercase hex, at most `max_bytes` of it (then `...`).
+pub fn hex(bytes: &[u8], max_bytes: usize) -> String {
+    let mut s = String::with_capacity(bytes.len().min(max_bytes) * 2 + 3);
+    for b in bytes.iter().take(max_bytes) {
+        let _ = write!(s, "{b:02x}");
+    }
+    if bytes.len() > max_bytes {
+        s.push_str("...");
+    }
+    s
+}
+
+/// `omni.PoseEstimate` -> `PoseEstimate`.
+pub fn short_type(type_name: &str) -> &str {
+    type_name.strip_prefix("omni.").unwrap_or(type_name)
+}
+
+/// One line for a person: the fields of the message in the order of the Rust type, angles
+/// also in degrees.
+pub fn human(msg: &AnyMessage) -> String {
+    fn deg(rad: f64) -> String {
+        format!("{rad:.4} ({:.1}°)", rad.to_degrees())
+    }
+    fn pose(p: &omni_protocol::Pose2) -> String {
+        format!("x={:.4} y={:.4} theta={}", p.x, p.y, deg(p.theta))
+    }
+    fn twist(t: &omni_protocol::Twist2) -> String {
+        format!("vx={:.4} vy={:.4} wz={:.4}", t.vx, t.vy, t.wz)
+    }
+    fn per_wheel<T: std::fmt::Display>(v: &[T; 4], f: impl Fn(&T) -> String) -> String {
+        let parts: Vec<String> = omni_protocol::Wheel::ALL
+            .iter()
+            .zip(v)
+            .map(|(w, x)| format!("{w} {}", f(x)))
+            .collect();
+        format!("[{}]", parts.join(", "))
+    }
+    let seq = msg.header().seq;
+    let body = match msg {
+        AnyMessage::PoseEstimate(m) => format!("{} | {}", pose(&m.pose), twist(&m.twist)),
+        AnyMessage::TwistCmd(m) => twist(&m.twist),
+        AnyMessage::WheelState(m) => format!(
+            "omega={} duty={}",
+            per_wheel(&m.omega, |w| format!("{w:.3}")),
+            per_wheel(&m.duty, |d| d.to_string())
+        ),
+        AnyMessage::Goal(m) => format!(
+            "id={} {} tolerance.xy_m={:.4} tolerance.theta_rad={:.4} last={}",
+            m.id,
+            pose(&m.pose),
+            m.tolerance.xy_m,
+            m.tolerance.theta_rad,
+            m.last
+        ),
+        AnyMessage::GoalStatus(m) => format!(
+            "id={} state={:?} hold={} distance={:.4} heading_error={}",
+            m.id,
+            m.state,
+            m.hold.map_or_else(|| "none".to_owned(), |h| format!("{h:?}")),
+            m.distance,
+            deg(m.heading_error)
+        ),
+        AnyMessage::EStop(m) => format!("engaged={} reason={:?}", m.engaged, m.reason),
+        AnyMessage::WheelDutyCmd(m) => format!("wheel={} duty={}", m.wheel, m.duty),
+    };
+    format!("seq={seq} {body}")
+}
+
+/// One JSON line: `key`, `received_ns`, `type`, then the fields of the Rust type in order.
+pub fn json_line(key: &str, received_ns: u64, msg: &AnyMessage) -> String {
+    // Every omni type is a struct with fields, so its JSON is `{...}` with at least one field.
+    let body = serde_json::to_string(msg).unwrap_or_else(|_| "{}".into());
+    let fields = body.strip_prefix('{').unwrap_or("}");
+    let sep = if fields == "}" { "" } else { "," };
+    format!(
+        "{{\"key\":{},\"received_ns\":{received_ns},\"type\":{}{sep}{fields}",
+        serde_json::Value::from(key),
+        serde_json::Value::from(msg.type_name()),
+    )
+}
+
+/// One JSON line for a sample that did not decode: its bytes in hex and why.
+pub fn json_undecodable(sample: &RawSample, reason: &str) -> String {
+    serde_json::json!({
+        "key": sample.key,
+        "received_ns": sample.received_ns,
+        "encoding": sample.encoding,
+        "error": reason,
+        "len": sample.payload.len(),
+        "hex": hex(&sample.payload, usize::MAX),
+    })
+    .to_string()
+}
+
+/// Tells apart the publishers of one key by their header sequence numbers (each publisher
+/// counts from 0 on its own), and counts the numbers skipped: lost samples.
+///
+/// A sample continues the stream whose last number is the largest one below its own; a
+/// number no stream is below starts a new stream (a second publisher, or one restarted).
+#[derive(Debug, Clone, Default)]
+pub struct SeqStreams {
+    last: Vec<u64>,
+    lost: u64,
+}
+
+impl SeqStreams {
+    pub fn push(&mut self, seq: u64) {
+        match self.last.iter_mut().filter(|l| **l < seq).max_by_key(|l| **l) {
+            Some(last) => {
+                self.lost += seq - *last - 1;
+                *last = seq;
+            }
+            None => self.last.push(seq),
+        }
+    }
+
+    /// How many publishers this looks like.
+    pub fn publishers(&self) -> usize {
+        self.last.len()
+    }
+
+    /// Sequence numbers skipped within the streams.
+    pub fn lost(&self) -> u64 {
+        self.lost
+    }
+}
+
+/// Opens a raw Zenoh session for a tool (no liveliness token: tools are not nodes).
+pub async fn open_session(args: &omni_runtime::ZenohArgs) -> anyhow::Result<zenoh::Session> {
+    omni_runtime::session::open(args).await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_from_the_command_line() {
+        let r = RobotName::new("rb5").unwrap();
+        assert_eq!(resolve_key("pose", &r).unwrap(), "omni/rb5/state/pose");
+        assert_eq!(resolve_key("state/wheels", &r).unwrap(), "omni/rb5/state/wheels");
+        assert_eq!(resolve_key("**", &r).unwrap(), "omni/rb5/**");
+        assert_eq!(resolve_key("omni/*/cmd/twist", &r).unwrap(), "omni/*/cmd/twist");
+        assert_eq!(resolve_key("/demo/x", &r).unwrap(), "demo/x");
+        let err = resolve_key("poze", &r).unwrap_err().0;
+        assert!(err.contains("poze") && err.contains("pose"), "{err}");
+        assert!(resolve_key("omni/a//b", &r).is_err());
+    }
+
+    #[test]
+    fn seq_streams_count_publishers_and_gaps() {
+        let mut s = SeqStreams::default();
+        for seq in [0, 1, 2, 4, 5] {
+            s.push(seq);
+        }
+        assert_eq!((s.publishers(), s.lost()), (1, 1));
+        // A second publisher starting at 0 interleaved with the first at 6..
+        for (a, b) in [(6, 0), (7, 1), (8, 2)] {
+            s.push(a);
+            s.push(b);
+        }
+        assert_eq!((s.publishers(), s.lost()), (2, 1));
+    }
+
+    #[test]
+    fn json_lines_keep_the_fields_of_the_type() {
+        use omni_protocol::{Header, Twist2, TwistCmd};
+        let msg: AnyMessage =
+            TwistCmd { header: Header::new(7, 9), twist: Twist2::new(0.5, -0.25, 1.0) }.into();
+        let line = json_line("omni/r/cmd/twist", 42, &msg);
+        assert_eq!(
+            line,
+            r#"{"key":"omni/r/cmd/twist","received_ns":42,"type":"omni.TwistCmd","header":{"seq":7,"stamp_ns":9},"twist":{"vx":0.5,"vy":-0.25,"wz":1.0}}"#
+        );
+        let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+        assert_eq!(v["twist"]["vy"], -0.25);
+        assert_eq!(human(&msg), "seq=7 vx=0.5000 vy=-0.2500 wz=1.0000");
+        assert_eq!(hex(&[0, 255, 16], 2), "00ff...");
+    }
+}

@@ -1,0 +1,217 @@
+//! The whole control stack in one process on a virtual clock: planner -> controller -> safety
+//! gate + drive mapping -> plant -> estimator, each the same pure core the Zenoh nodes run,
+//! stepped in lockstep every `dt_s`. Deterministic (the plant's noise is seeded) and
+//! allocation-free per step, so it runs far faster than real time.
+//!
+//! One tick at `t = k * dt` (computed from `k`, so the clock does not drift):
+//! 1. the estimator advances to `t` (the wheels have held the previous tick's duties since
+//!    then: the pose at `t`), and the controller receives it;
+//! 2. the planner gets the controller's previous status and says which goal is active;
+//! 3. the controller steps: a body twist and a status;
+//! 4. the simulator's safety gate takes the twist, the drive mapping turns it into duties, and
+//!    the plant holds them for `dt` (the true pose at `t + dt`);
+//! 5. the estimator receives the wheel state the bridge would publish (stamped `t`).
+//!
+//! So each goal change costs one tick, as a status -> planner -> goal round trip does between
+//! processes, and the tick on which the controller reports `Reached` commands zero.
+
+use omni_controller::{Controller, ControllerParams};
+use omni_estimator::Estimator;
+use omni_mecanum::RobotConfig;
+use omni_planner::{Course, Planner};
+use omni_protocol::{GoalState, GoalStatus, Pose2, Twist2};
+use omni_simulator::{PlantConfig, SimulatorCore};
+
+/// Everything a run needs.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    pub robot: RobotConfig,
+    pub controller: ControllerParams,
+    pub course: Course,
+    pub plant: PlantConfig,
+    /// The lockstep period, seconds (normally the controller's `dt_s`).
+    pub dt_s: f64,
+    /// Where the robot starts (estimate and truth).
+    pub initial: Pose2,
+}
+
+/// One tick, for a trajectory.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepRow {
+    pub t_s: f64,
+    /// The estimator's pose at `t_s`, which the controller acted on.
+    pub estimate: Pose2,
+    /// The true pose at `t_s`.
+    pub truth: Pose2,
+    /// The controller's output, body frame.
+    pub twist: Twist2,
+    /// The duties the plant held from `t_s` for one tick (fl, fr, rl, rr).
+    pub duty: [i16; 4],
+    /// The controller's status this tick.
+    pub status: GoalStatus,
+}
+
+/// One visit of one waypoint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WaypointResult {
+    /// Position in the course, 0-based.
+    pub index: usize,
+    pub loop_index: u32,
+    pub goal_id: u32,
+    pub goal: Pose2,
+    /// Ticks the controller spent driving to it (status `Active`): the seed's count of
+    /// `move_to` calls.
+    pub steps: u64,
+    pub reached: bool,
+    /// The estimate on the tick the controller reported `Reached` (or the last one).
+    pub estimate: Pose2,
+    /// The true pose then.
+    pub truth: Pose2,
+}
+
+/// A run's result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outcome {
+    pub waypoints: Vec<WaypointResult>,
+    pub final_estimate: Pose2,
+    pub final_truth: Pose2,
+    /// Ticks run.
+    pub steps: u64,
+    pub sim_time_s: f64,
+    /// The course finished (not cut off by the step limit).
+    pub completed: bool,
+    /// Twists the safety gate refused (non-finite or beyond the robot's sanity bound).
+    pub refused: u64,
+}
+
+/// The stack, wired.
+#[derive(Debug, Clone)]
+pub struct Lockstep {
+    planner: Planner,
+    controller: Controller,
+    sim: SimulatorCore,
+    estimator: Estimator,
+    dt_s: f64,
+    tick: u64,
+    truth: Pose2,
+    last_status: Option<GoalStatus>,
+    waypoints: Vec<WaypointResult>,
+    refused: u64,
+}
+
+/// Waypoint records reserved up front (more are pushed as needed: once per waypoint, not per
+/// tick).
+const RESERVE_WAYPOINTS: u64 = 1 << 16;
+
+impl Lockstep {
+    pub fn new(setup: &Setup) -> Self {
+        let planner = Planner::new(&setup.course);
+        let reserve = planner.total_goals().unwrap_or(RESERVE_WAYPOINTS).min(RESERVE_WAYPOINTS);
+        Self {
+            planner,
+            controller: Controller::new(setup.controller),
+            sim: SimulatorCore::new(&setup.robot, &setup.plant, setup.initial),
+            estimator: Estimator::new(setup.robot.geometry, setup.initial)
+                .with_max_interval_s(Estimator::DEFAULT_MAX_INTERVAL_S.max(2.0 * setup.dt_s)),
+            dt_s: setup.dt_s,
+            tick: 0,
+            truth: setup.initial,
+            last_status: None,
+            waypoints: Vec::with_capacity(reserve as usize),
+            refused: 0,
+        }
+    }
+
+    pub fn planner(&self) -> &Planner {
+        &self.planner
+    }
+
+    /// Ticks run so far.
+    pub fn ticks(&self) -> u64 {
+        self.tick
+    }
+
+    /// Runs one tick; `None` (and nothing runs) once the course is done.
+    pub fn tick(&mut self) -> Option<StepRow> {
+        let t = self.tick as f64 * self.dt_s;
+        let estimate = self.estimator.advance_to(t);
+        self.controller.on_pose(&estimate, t);
+        if let Some(status) = self.last_status {
+            self.planner.on_status(&status, t);
+        }
+        let plan = self.planner.step(t);
+        if plan.done {
+            return None;
+        }
+        if plan.changed
+            && let Some(goal) = plan.goal
+        {
+            self.controller.on_goal(&goal);
+            self.waypoints.push(WaypointResult {
+                index: plan.index,
+                loop_index: plan.loop_index,
+                goal_id: goal.id,
+                goal: goal.pose,
+                steps: 0,
+                reached: false,
+                estimate: estimate.pose,
+                truth: self.truth,
+            });
+        }
+        let out = self.controller.step(t);
+        if let Some(w) = self.waypoints.last_mut()
+            && w.goal_id == out.status.id
+            && !w.reached
+        {
+            match out.status.state {
+                GoalState::Active => w.steps += 1,
+                GoalState::Reached => w.reached = true,
+                GoalState::Aborted => {}
+            }
+            w.estimate = estimate.pose;
+            w.truth = self.truth;
+        }
+        self.last_status = Some(out.status);
+        if self.sim.on_twist(out.twist, t).is_err() {
+            self.refused += 1;
+        }
+        let step = self.sim.step(t, self.dt_s);
+        self.estimator.on_wheels(&step.wheels, t);
+        let row = StepRow {
+            t_s: t,
+            estimate: estimate.pose,
+            truth: self.truth,
+            twist: out.twist,
+            duty: step.wheels.duty,
+            status: out.status,
+        };
+        self.truth = step.truth.pose;
+        self.tick += 1;
+        Some(row)
+    }
+
+    /// Runs until the course is done or `max_steps` ticks have run, handing every tick to
+    /// `on_step`.
+    pub fn run(mut self, max_steps: u64, mut on_step: impl FnMut(&StepRow)) -> Outcome {
+        let mut completed = false;
+        while self.tick < max_steps {
+            match self.tick() {
+                Some(row) => on_step(&row),
+                None => {
+                    completed = true;
+                    break;
+                }
+            }
+        }
+        let end_s = self.tick as f64 * self.dt_s;
+        Outcome {
+            final_estimate: self.estimator.advance_to(end_s).pose,
+            final_truth: self.truth,
+            steps: self.tick,
+            sim_time_s: end_s,
+            completed,
+            refused: self.refused,
+            waypoints: self.waypoints,
+        }
+    }
+}

@@ -1,0 +1,200 @@
+//! `omni simulate` as a user runs it: the table, the JSON object, the trajectory CSV, the plot,
+//! and one clear error line with exit code 2 for bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn omni(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_omni"))
+        .args(args)
+        .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("../.."))
+        .output()
+        .expect("cannot run omni")
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A fresh directory for one test's files.
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("omni-simulate-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn triple(v: &serde_json::Value) -> [f64; 3] {
+    let a = v.as_array().expect("an array");
+    assert_eq!(a.len(), 3);
+    [a[0].as_f64().unwrap(), a[1].as_f64().unwrap(), a[2].as_f64().unwrap()]
+}
+
+#[test]
+fn json_is_one_object_of_the_documented_shape() {
+    let out = omni(&["simulate", "--course", "configs/courses/seed-sim.toml", "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    assert_eq!(text.trim().lines().count(), 1, "one line: {text}");
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
+    let mut sorted = keys.clone();
+    sorted.sort();
+    assert_eq!(sorted, ["final", "sim_time_s", "steps", "wall_time_s", "waypoints"]);
+    let waypoints = v["waypoints"].as_array().unwrap();
+    assert_eq!(waypoints.len(), 6);
+    let mut steps = 0;
+    for w in waypoints {
+        let mut k: Vec<&str> = w.as_object().unwrap().keys().map(String::as_str).collect();
+        k.sort();
+        assert_eq!(k, ["estimate", "goal", "reached", "steps", "truth"]);
+        assert_eq!(w["reached"], true);
+        let (goal, truth) = (triple(&w["goal"]), triple(&w["truth"]));
+        assert!((goal[0] - truth[0]).hypot(goal[1] - truth[1]) < 0.01);
+        triple(&w["estimate"]);
+        steps += w["steps"].as_u64().unwrap();
+    }
+    assert_eq!(triple(&waypoints[1]["goal"]), [-1.0, 1.0, 1.57]);
+    let total = v["steps"].as_u64().unwrap();
+    assert!(total > steps, "the total counts every tick");
+    assert!((v["sim_time_s"].as_f64().unwrap() - total as f64 * 0.05).abs() < 1e-9);
+    assert!(v["wall_time_s"].as_f64().unwrap() > 0.0);
+    triple(&v["final"]["estimate"]);
+    triple(&v["final"]["truth"]);
+}
+
+#[test]
+fn the_table_has_a_row_per_waypoint_and_defaults_work_anywhere() {
+    // No file given at all: the built-in seed course, default controller, seed robot.
+    let out = Command::new(env!("CARGO_BIN_EXE_omni"))
+        .args(["simulate", "--plant", "configs/plants/realistic.toml"])
+        .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("../.."))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    let rows: Vec<&str> =
+        text.lines().filter(|l| l.trim_start().starts_with(char::is_numeric)).collect();
+    assert!(rows.len() >= 6, "{text}");
+    assert!(text.contains("drift cm") && text.contains("final:"), "{text}");
+    assert!(!text.contains("drift 0.00 cm"), "the realistic plant drifts: {text}");
+    let elsewhere = scratch("anywhere");
+    let out = Command::new(env!("CARGO_BIN_EXE_omni"))
+        .args(["simulate", "--controller", "/nonexistent/nowhere.toml"])
+        .current_dir(&elsewhere)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let out = Command::new(env!("CARGO_BIN_EXE_omni"))
+        .args(["simulate"])
+        .current_dir(&elsewhere)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stdout(&out).contains("<built-in seed-sim.toml>"));
+    let _ = std::fs::remove_dir_all(&elsewhere);
+}
+
+#[test]
+fn trajectory_csv_and_plot() {
+    let dir = scratch("trajectory");
+    let csv = dir.join("run.csv");
+    let svg = dir.join("run.svg");
+    let out = omni(&[
+        "simulate",
+        "--course",
+        "configs/courses/seed-robot.toml",
+        "--controller",
+        "configs/controller/seed.toml",
+        "--json",
+        "--trajectory",
+        csv.to_str().unwrap(),
+        "--plot",
+        svg.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("t,x,y,theta,truth_x,truth_y,truth_theta,vx,vy,wz,duty_fl,duty_fr,duty_rl,duty_rr")
+    );
+    let rows: Vec<Vec<f64>> =
+        lines.map(|l| l.split(',').map(|f| f.parse::<f64>().unwrap()).collect()).collect();
+    assert_eq!(rows.len() as u64, v["steps"].as_u64().unwrap(), "one row per step");
+    assert!(rows.iter().all(|r| r.len() == 14));
+    assert_eq!(rows[0][0], 0.0);
+    assert!((rows[1][0] - 0.05).abs() < 1e-9);
+    // The first step drives toward (-0.4, 0): backward, duties all negative.
+    assert!(rows[0][7] < 0.0 && rows[0][10..].iter().all(|&d| d < 0.0), "{:?}", rows[0]);
+    // Plotting is another module's job; the file is there and is an SVG.
+    let plot = std::fs::read_to_string(&svg).unwrap();
+    assert!(plot.contains("<svg"), "not an SVG");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn assert_bad_input(args: &[&str], expect: &[&str]) {
+    let out = omni(args);
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+    let err = stderr(&out);
+    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    for e in expect {
+        assert!(err.contains(e), "{args:?}: {err:?} lacks {e:?}");
+    }
+    assert!(stdout(&out).is_empty());
+}
+
+#[test]
+fn bad_input_is_one_clear_line_and_exit_code_2() {
+    let dir = scratch("bad");
+    let write = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_owned()
+    };
+    let missing = dir.join("missing.toml");
+    assert_bad_input(
+        &["simulate", "--course", missing.to_str().unwrap()],
+        &["missing.toml", "cannot read"],
+    );
+    let empty = write("empty.toml", "# nothing\nwaypoints = []\n");
+    assert_bad_input(
+        &["simulate", "--course", &empty],
+        &["empty.toml:2: waypoints:", "no waypoints"],
+    );
+    let nan = write("nan.toml", "waypoints = [\n  [1, 0, 0],\n  [nan, 0, 0],\n]\n");
+    assert_bad_input(&["simulate", "--course", &nan], &["nan.toml:3: waypoints.1:", "NaN"]);
+    let unknown = write("unknown.toml", "waypoints = [[1, 0, 0]]\ndwell = 1\n");
+    assert_bad_input(
+        &["simulate", "--course", &unknown],
+        &["unknown.toml:2:", "unknown field `dwell`"],
+    );
+    let malformed = write("malformed.toml", "waypoints = [[1, 0, 0]\n");
+    assert_bad_input(&["simulate", "--course", &malformed], &["malformed.toml:"]);
+    let controller = write("c.toml", "dt_s = 0.05\n[gains]\nk_rho = 1\nk_alpha = 1\nk_beta = 1\n");
+    assert_bad_input(&["simulate", "--controller", &controller], &["c.toml", "missing field"]);
+    let plant = write("p.toml", "[noise]\nomega_rel = -1\n");
+    assert_bad_input(&["simulate", "--plant", &plant], &["p.toml:2: noise.omega_rel:"]);
+    assert_bad_input(&["simulate", "--dt", "0"], &["--dt"]);
+    assert_bad_input(&["simulate", "--dt", "NaN"], &["--dt"]);
+    assert_bad_input(&["simulate", "--loops", "0"], &["--loops"]);
+    let forever = write("forever.toml", "waypoints = [[1, 0, 0]]\nloops = 0\n");
+    assert_bad_input(&["simulate", "--course", &forever], &["forever.toml", "loops = 0"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_course_that_cannot_finish_says_so() {
+    // 1 s of simulated time is not enough for the seed course: results, then exit code 1.
+    let out = omni(&["simulate", "--json", "--max-time", "1"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("did not finish"), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(v["waypoints"][0]["reached"], false);
+    assert_eq!(v["steps"], 20);
+}

@@ -1,0 +1,364 @@
+//! The lockstep simulator against the seed and against the numbers the default controller must
+//! reach: seed mode reproduces the seed's own simulation; the default controller is precise,
+//! quiet and not slow; the realistic plant drifts, repeatably.
+
+use std::path::{Path, PathBuf};
+
+use omni::lockstep::{Lockstep, Outcome, Setup, StepRow};
+use omni_mecanum::config::load;
+use omni_mecanum::{RobotConfig, wrap_angle};
+use omni_protocol::{GoalState, Pose2};
+
+fn configs() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs")
+}
+
+fn setup(controller: &str, course: &str, plant: &str) -> Setup {
+    let c = configs();
+    let controller: omni_controller::ControllerParams =
+        load(&c.join("controller").join(controller)).unwrap();
+    Setup {
+        robot: load(&c.join("robot.toml")).unwrap(),
+        dt_s: controller.dt_s,
+        controller,
+        course: load(&c.join("courses").join(course)).unwrap(),
+        plant: load(&c.join("plants").join(plant)).unwrap(),
+        initial: Pose2::default(),
+    }
+}
+
+fn run(setup: &Setup) -> (Outcome, Vec<StepRow>) {
+    let mut rows = Vec::new();
+    let outcome = Lockstep::new(setup).run(1_000_000, |r| rows.push(*r));
+    assert!(outcome.completed, "the course did not finish: {outcome:?}");
+    assert_eq!(outcome.refused, 0);
+    (outcome, rows)
+}
+
+/// The seed's `RobotSimulator` (mpi_openloop_ctrl.py), transcribed line by line: `move_to`
+/// (rho, alpha, beta, its clamps), `move` (world velocity into the robot frame through
+/// `np.linalg.inv(R)`, then 100 Euler sub-steps with the heading normalised to [-2pi, 2pi]) and
+/// `_visualize_simulation`'s loop and arrival test.
+struct RobotSimulator {
+    x: f64,
+    y: f64,
+    theta: f64,
+    dt: f64,
+    k_rho: f64,
+    k_alpha: f64,
+    k_beta: f64,
+    v_max: f64,
+    omega_max: f64,
+    v_min: f64,
+    omega_min: f64,
+    target_range_x: f64,
+    target_range_y: f64,
+    target_range_theta: f64,
+}
+
+impl RobotSimulator {
+    fn new() -> Self {
+        use std::f64::consts::PI;
+        Self {
+            x: 0.0,
+            y: 0.0,
+            theta: 0.0,
+            dt: 0.05,
+            k_rho: 2.0,
+            k_alpha: 1.0,
+            k_beta: 1.0,
+            v_max: 0.30,
+            omega_max: 40.0 * PI / 180.0,
+            v_min: 0.10,
+            omega_min: 0.0 * PI / 180.0,
+            target_range_x: 0.20,
+            target_range_y: 0.20,
+            target_range_theta: 0.3,
+        }
+    }
+
+    fn mv(&mut self, vx: f64, vy: f64, omega: f64) {
+        use std::f64::consts::PI;
+        let dt = self.dt;
+        // R = [[cos, -sin], [sin, cos]]; R = inv(R); v_robot = R v
+        let (c, s) = (self.theta.cos(), self.theta.sin());
+        let det = c * c + s * s;
+        let v_robot = [(c * vx + s * vy) / det, (-s * vx + c * vy) / det];
+        let division = 100;
+        for _ in 0..division {
+            let (c, s) = (self.theta.cos(), self.theta.sin());
+            let real = [c * v_robot[0] - s * v_robot[1], s * v_robot[0] + c * v_robot[1]];
+            self.x += real[0] * dt / division as f64;
+            self.y += real[1] * dt / division as f64;
+            self.theta += omega * dt / division as f64;
+            if self.theta > 2.0 * PI {
+                self.theta -= 2.0 * PI;
+            } else if self.theta < -2.0 * PI {
+                self.theta += 2.0 * PI;
+            }
+        }
+    }
+
+    fn move_to(&mut self, goal_x: f64, goal_y: f64, goal_theta: f64) {
+        let error_x = goal_x - self.x;
+        let error_y = goal_y - self.y;
+        let direction = error_y.atan2(error_x);
+        let alpha = direction - self.theta;
+        let beta = goal_theta - direction;
+        let rho = (error_x.powi(2) + error_y.powi(2)).sqrt();
+        let mut v = self.k_rho * rho;
+        let mut omega = self.k_alpha * alpha + self.k_beta * beta;
+        if v.abs() > self.v_max {
+            v = if v > 0.0 { self.v_max } else { -self.v_max };
+        } else if v.abs() < self.v_min {
+            v = if v > 0.0 { self.v_min } else { -self.v_min };
+        }
+        if omega.abs() > self.omega_max {
+            omega = if omega > 0.0 { self.omega_max } else { -self.omega_max };
+        } else if omega.abs() < self.omega_min {
+            omega = if omega > 0.0 { self.omega_min } else { -self.omega_min };
+        }
+        self.mv(v * direction.cos(), v * direction.sin(), omega);
+    }
+
+    /// Per waypoint: the number of `move_to` calls, and the pose at arrival.
+    fn visualize_simulation(&mut self, points: &[Pose2]) -> Vec<(u64, Pose2)> {
+        points
+            .iter()
+            .map(|p| {
+                let mut steps = 0;
+                loop {
+                    self.move_to(p.x, p.y, p.theta);
+                    steps += 1;
+                    if (self.x - p.x).abs() < self.target_range_x
+                        && (self.y - p.y).abs() < self.target_range_y
+                        && (self.theta - p.theta).abs() < self.target_range_theta
+                    {
+                        break;
+                    }
+                    assert!(steps < 10_000, "the reference never arrives");
+                }
+                (steps, Pose2::new(self.x, self.y, self.theta))
+            })
+            .collect()
+    }
+}
+
+fn distance(a: Pose2, b: Pose2) -> f64 {
+    (a.x - b.x).hypot(a.y - b.y)
+}
+
+#[test]
+fn seed_mode_reproduces_the_seeds_own_simulation() {
+    let s = setup("seed.toml", "seed-sim.toml", "ideal.toml");
+    let goals: Vec<Pose2> = s.course.goals().iter().map(|(p, _)| *p).collect();
+    let reference = RobotSimulator::new().visualize_simulation(&goals);
+    let (ours, _) = run(&s);
+    assert_eq!(ours.waypoints.len(), reference.len());
+    for (i, (w, (steps, pose))) in ours.waypoints.iter().zip(&reference).enumerate() {
+        assert!(w.reached);
+        assert!(w.steps.abs_diff(*steps) <= 2, "waypoint {i}: {} steps, the seed {steps}", w.steps);
+        // Every arrival within 2 cm of the seed's (ours drives integer duties).
+        assert!(distance(w.truth, *pose) < 0.02, "waypoint {i}: {:?} vs {pose:?}", w.truth);
+        assert!(wrap_angle(w.truth.theta - pose.theta).abs() < 0.02);
+    }
+    let seed_final = reference.last().unwrap().1;
+    assert!(distance(ours.final_truth, seed_final) < 0.02);
+    // The seed stops up to 20 cm short of each waypoint: its arrival box, reproduced.
+    assert!(distance(ours.final_truth, Pose2::default()) > 0.1);
+}
+
+/// The ticks of the last `window_s` before each arrival, and the ticks after it (until the next
+/// goal), for each goal.
+fn check_quiet_arrivals(rows: &[StepRow], dt_s: f64, what: &str) {
+    let window = (0.5 / dt_s).round() as usize;
+    let mut arrivals = 0;
+    for (i, r) in rows.iter().enumerate() {
+        if r.status.state == GoalState::Reached {
+            assert!(r.twist.is_zero(), "{what}: nonzero twist after Reached at {}", r.t_s);
+            assert_eq!(r.duty, [0; 4], "{what}: wheels turning after Reached at {}", r.t_s);
+        }
+        let arrived = r.status.state == GoalState::Reached
+            && i > 0
+            && rows[i - 1].status.state == GoalState::Active
+            && rows[i - 1].status.id == r.status.id;
+        if !arrived {
+            continue;
+        }
+        arrivals += 1;
+        let last = &rows[i.saturating_sub(window)..i];
+        for (name, component) in [
+            ("vx", Box::new(|r: &StepRow| r.twist.vx) as Box<dyn Fn(&StepRow) -> f64>),
+            ("vy", Box::new(|r: &StepRow| r.twist.vy)),
+            ("wz", Box::new(|r: &StepRow| r.twist.wz)),
+        ] {
+            // A sign flip: from clearly positive to clearly negative or back (1e-9 only
+            // ignores float noise like sin(pi)).
+            for pair in last.windows(2) {
+                let (a, b) = (component(&pair[0]), component(&pair[1]));
+                assert!(
+                    !(a > 1e-9 && b < -1e-9 || a < -1e-9 && b > 1e-9),
+                    "{what}: {name} flips sign {a} -> {b} at {} s, before arriving at {} s",
+                    pair[1].t_s,
+                    r.t_s
+                );
+            }
+        }
+    }
+    assert!(arrivals > 0);
+}
+
+#[test]
+fn the_default_controller_is_precise_quiet_and_not_slow() {
+    for course in ["seed-sim.toml", "seed-robot.toml"] {
+        let s = setup("default.toml", course, "ideal.toml");
+        let (ours, rows) = run(&s);
+        assert_eq!(ours.waypoints.len(), 6);
+        for (i, w) in ours.waypoints.iter().enumerate() {
+            assert!(w.reached, "{course} waypoint {i}");
+            let e = distance(w.truth, w.goal);
+            let e_theta = wrap_angle(w.truth.theta - w.goal.theta).abs();
+            assert!(e < 0.01, "{course} waypoint {i}: {:.2} cm off", e * 100.0);
+            assert!(e_theta < 1f64.to_radians(), "{course} waypoint {i}: {e_theta} rad off");
+            // On the ideal plant the estimate is the truth.
+            assert!(distance(w.truth, w.estimate) < 1e-9);
+        }
+        check_quiet_arrivals(&rows, s.dt_s, course);
+        let (seed, _) = run(&setup("seed.toml", course, "ideal.toml"));
+        assert!(
+            ours.steps as f64 <= 1.5 * seed.steps as f64,
+            "{course}: {} steps, seed mode {}",
+            ours.steps,
+            seed.steps
+        );
+    }
+}
+
+#[test]
+fn the_default_controller_is_quiet_at_other_rates() {
+    for dt in [0.02, 0.1] {
+        let mut s = setup("default.toml", "seed-sim.toml", "ideal.toml");
+        s.controller.dt_s = dt;
+        s.dt_s = dt;
+        let (ours, rows) = run(&s);
+        for w in &ours.waypoints {
+            assert!(distance(w.truth, w.goal) < 0.01, "dt {dt}: {w:?}");
+        }
+        check_quiet_arrivals(&rows, dt, &format!("dt {dt}"));
+    }
+}
+
+#[test]
+fn the_dwell_holds_the_robot_still() {
+    let s = setup("default.toml", "seed-robot.toml", "ideal.toml");
+    let (_, rows) = run(&s);
+    // 1 s of dwell at 20 Hz after each of the first five waypoints: at least 20 ticks of
+    // Reached per goal, all exactly still.
+    for id in 1..=5 {
+        let still =
+            rows.iter().filter(|r| r.status.id == id && r.status.state == GoalState::Reached);
+        assert!(still.clone().count() >= 20, "goal {id}");
+        assert!(still.clone().all(|r| r.twist.is_zero()));
+    }
+}
+
+#[test]
+fn loops_run_the_course_again() {
+    let mut s = setup("default.toml", "seed-sim.toml", "ideal.toml");
+    s.course.loops = 3;
+    let (ours, _) = run(&s);
+    assert_eq!(ours.waypoints.len(), 18);
+    let ids: Vec<u32> = ours.waypoints.iter().map(|w| w.goal_id).collect();
+    assert_eq!(ids, (1..=18).collect::<Vec<_>>());
+    assert_eq!(ours.waypoints[17].loop_index, 2);
+    assert!(ours.waypoints.iter().all(|w| w.reached && distance(w.truth, w.goal) < 0.01));
+}
+
+#[test]
+fn the_realistic_plant_drifts_the_same_way_for_the_same_seed() {
+    let s = setup("default.toml", "seed-sim.toml", "realistic.toml");
+    let (a, _) = run(&s);
+    let (b, _) = run(&s);
+    assert_eq!(a, b, "deterministic");
+    let drift = distance(a.final_truth, a.final_estimate);
+    assert!(drift > 0.01, "drift {drift}");
+    // The estimate still ends at the goal: the loop is closed on the estimate.
+    assert!(distance(a.final_estimate, Pose2::default()) < 0.01);
+    let mut other = s.clone();
+    other.plant.seed += 1;
+    let (c, _) = run(&other);
+    assert_ne!(distance(c.final_truth, c.final_estimate), drift, "the seed matters");
+    // The seed's controller on the same plant drifts too.
+    let (d, _) = run(&setup("seed.toml", "seed-sim.toml", "realistic.toml"));
+    assert!(distance(d.final_truth, d.final_estimate) > 0.01);
+}
+
+#[test]
+fn the_robot_config_is_the_seed_robot() {
+    assert_eq!(setup("default.toml", "seed-sim.toml", "ideal.toml").robot, RobotConfig::seed());
+}
+
+#[test]
+fn random_courses_are_precise_and_quiet() {
+    // Seeded, so the same 100 courses every run: goals anywhere in 4 x 4 m, any heading.
+    let mut rng = omni_simulator::Rng::new(7);
+    for trial in 0..100 {
+        let mut text = String::from("waypoints = [\n");
+        for _ in 0..5 {
+            let (x, y) = (rng.uniform() * 4.0 - 2.0, rng.uniform() * 4.0 - 2.0);
+            let theta = (rng.uniform() * 2.0 - 1.0) * std::f64::consts::PI;
+            text += &format!("  [{x}, {y}, {theta}],\n");
+        }
+        text += "]\n";
+        let mut s = setup("default.toml", "seed-sim.toml", "ideal.toml");
+        s.course = omni_mecanum::config::parse("random.toml", &text).unwrap();
+        let (ours, rows) = run(&s);
+        for w in &ours.waypoints {
+            assert!(distance(w.truth, w.goal) < 0.01, "trial {trial}: {w:?}");
+            assert!(wrap_angle(w.truth.theta - w.goal.theta).abs() < 1f64.to_radians());
+        }
+        check_quiet_arrivals(&rows, s.dt_s, &format!("trial {trial}: {text}"));
+    }
+}
+
+/// Counts allocations made on threads that asked to be counted.
+struct CountingAlloc;
+
+thread_local! {
+    static COUNTING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    static ALLOCATIONS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+unsafe impl std::alloc::GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
+        if COUNTING.with(|c| c.get()) {
+            ALLOCATIONS.with(|n| n.set(n.get() + 1));
+        }
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { std::alloc::System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { std::alloc::System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
+
+#[test]
+fn a_tick_allocates_nothing() {
+    for plant in ["ideal.toml", "realistic.toml"] {
+        let mut s = setup("default.toml", "seed-sim.toml", plant);
+        s.course.loops = 10;
+        let mut sim = Lockstep::new(&s);
+        COUNTING.with(|c| c.set(true));
+        let mut ticks = 0;
+        while sim.tick().is_some() {
+            ticks += 1;
+        }
+        COUNTING.with(|c| c.set(false));
+        assert!(ticks > 5000);
+        assert_eq!(ALLOCATIONS.with(|n| n.get()), 0, "{plant}: allocations in {ticks} ticks");
+    }
+}

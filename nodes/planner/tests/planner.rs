@@ -1,0 +1,181 @@
+//! The planner core at its boundaries: course files, dwell, loops, ids, ignored reports.
+
+use std::path::Path;
+
+use omni_mecanum::config::{ConfigError, load, parse};
+use omni_planner::{Course, Planner, ToleranceSpec};
+use omni_protocol::{GoalState, GoalStatus, Header, Pose2};
+
+fn course_file(name: &str) -> Course {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/courses").join(name);
+    load(&path).unwrap()
+}
+
+fn course(text: &str) -> Result<Course, ConfigError> {
+    parse("course.toml", text)
+}
+
+fn status(id: u32, state: GoalState) -> GoalStatus {
+    GoalStatus {
+        header: Header::default(),
+        id,
+        state,
+        hold: None,
+        distance: 0.0,
+        heading_error: 0.0,
+    }
+}
+
+#[test]
+fn seed_courses_load_and_scale() {
+    let sim = course_file("seed-sim.toml");
+    assert_eq!(sim.waypoints.len(), 6);
+    assert_eq!((sim.scale, sim.dwell_s, sim.loops), (1.0, 0.0, 1));
+    assert_eq!(sim.tolerance, ToleranceSpec::SEED);
+    let robot = course_file("seed-robot.toml");
+    let goals = robot.goals();
+    assert_eq!(goals.len(), 6);
+    assert_eq!(robot.dwell_s, 1.0);
+    // (-1, 1, -1.57) scaled by the seed's k = 0.8: headings are not scaled.
+    assert_eq!(goals[3].0, Pose2::new(-0.8, 0.8, -1.57));
+    assert_eq!(goals[3].1.xy_m, 0.2);
+}
+
+#[test]
+fn bad_courses_name_the_key_and_line() {
+    let empty = course("waypoints = []\n").unwrap_err();
+    assert_eq!(empty.to_string(), "course.toml:1: waypoints: the course has no waypoints");
+    let nan = course("waypoints = [\n  [0, 0, 0],\n  [1, nan, 0],\n]\n").unwrap_err();
+    assert_eq!(nan.to_string(), "course.toml:3: waypoints.1: y must be a finite number, got NaN");
+    let unknown = course("waypoints = [[0, 0, 0]]\nscael = 2.0\n").unwrap_err();
+    assert!(unknown.to_string().starts_with("course.toml:2:"), "{unknown}");
+    assert!(unknown.to_string().contains("unknown field `scael`"), "{unknown}");
+    let short = course("waypoints = [[0, 0]]\n").unwrap_err();
+    assert!(short.to_string().starts_with("course.toml:1:"), "{short}");
+    let scale = course("waypoints = [[0, 0, 0]]\nscale = -1\n").unwrap_err();
+    assert_eq!(scale.to_string(), "course.toml:2: scale: must be a positive number, got -1");
+    let tol = course("waypoints = [[0, 0, 0]]\n[tolerance]\nxy_m = 0\ntheta_rad = 0.1\n");
+    assert_eq!(
+        tol.unwrap_err().to_string(),
+        "course.toml:3: tolerance.xy_m: must be a positive number, got 0"
+    );
+    let dwell = course("waypoints = [[0, 0, 0]]\ndwell_s = inf\n").unwrap_err();
+    assert!(dwell.to_string().starts_with("course.toml:2: dwell_s:"), "{dwell}");
+}
+
+#[test]
+fn a_waypoint_may_carry_its_own_tolerance() {
+    let c = course(
+        "waypoints = [\n  [1, 0, 0],\n  { pose = [2, 0, 0.5], tolerance = { xy_m = 0.01, theta_rad = 0.02 } },\n]\n",
+    )
+    .unwrap();
+    let goals = c.goals();
+    assert_eq!(goals[0].1.xy_m, 0.2, "the course's default: the seed's");
+    assert_eq!((goals[1].1.xy_m, goals[1].1.theta_rad), (0.01, 0.02));
+    assert_eq!(goals[1].0, Pose2::new(2.0, 0.0, 0.5));
+    let bad =
+        course("waypoints = [{ pose = [1, 0, 0], tolerance = { xy_m = -1, theta_rad = 1 } }]\n");
+    assert!(bad.unwrap_err().to_string().contains("waypoints.0.tolerance.xy_m"));
+    let typo = course("waypoints = [{ pos = [1, 0, 0] }]\n").unwrap_err();
+    assert!(typo.to_string().contains("unknown field `pos`"), "{typo}");
+}
+
+#[test]
+fn advances_on_reached_and_finishes_on_the_last() {
+    let c = course("waypoints = [[1, 0, 0], [2, 0, 0]]\n").unwrap();
+    let mut p = Planner::new(&c);
+    assert_eq!(p.total_goals(), Some(2));
+    let out = p.step(0.0);
+    let first = out.goal.unwrap();
+    assert!(out.changed && !out.done && !first.last);
+    assert_eq!((first.id, out.index, out.count), (1, 0, 2));
+    // Re-stepping without news changes nothing.
+    assert!(!p.step(0.05).changed);
+    p.on_status(&status(first.id, GoalState::Active), 0.1);
+    assert!(!p.step(0.1).changed);
+    p.on_status(&status(first.id, GoalState::Reached), 0.15);
+    let out = p.step(0.15);
+    let second = out.goal.unwrap();
+    assert!(out.changed && second.last && second.id == 2 && out.index == 1);
+    // A late report on the old goal does not skip the new one.
+    p.on_status(&status(first.id, GoalState::Reached), 0.2);
+    assert!(!p.step(0.2).changed);
+    p.on_status(&status(second.id, GoalState::Reached), 0.3);
+    let out = p.step(0.3);
+    assert!(out.done && !out.changed);
+    assert_eq!(out.goal.unwrap().id, second.id, "the last goal is kept");
+}
+
+#[test]
+fn holds_the_reached_goal_through_the_dwell() {
+    let c = course("waypoints = [[1, 0, 0], [2, 0, 0]]\ndwell_s = 1.0\n").unwrap();
+    let mut p = Planner::new(&c);
+    let first = p.step(0.0).goal.unwrap();
+    let dt = 0.05;
+    let reached_tick = 47;
+    p.on_status(&status(first.id, GoalState::Reached), reached_tick as f64 * dt);
+    // 20 ticks of 0.05 s = 1 s: the goal changes on the 20th tick after, not before (the time
+    // is computed as tick * dt, as the lockstep simulator does, with its round-off).
+    for tick in reached_tick..reached_tick + 20 {
+        let out = p.step(tick as f64 * dt);
+        assert!(!out.changed, "tick {tick}");
+        assert_eq!(out.goal.unwrap().id, first.id);
+    }
+    let out = p.step((reached_tick + 20) as f64 * dt);
+    assert!(out.changed && out.goal.unwrap().id == first.id + 1);
+}
+
+#[test]
+fn loops_issue_fresh_ids_and_only_the_final_goal_is_last() {
+    let c = course("waypoints = [[1, 0, 0], [2, 0, 0], [3, 0, 0]]\nloops = 3\n").unwrap();
+    let mut p = Planner::new(&c);
+    assert_eq!(p.total_goals(), Some(9));
+    let mut ids = Vec::new();
+    let mut t = 0.0;
+    while !p.step(t).done {
+        let out = p.step(t);
+        let g = out.goal.unwrap();
+        if ids.last() != Some(&g.id) {
+            ids.push(g.id);
+            assert_eq!(g.last, ids.len() == 9, "goal {}", ids.len());
+            assert_eq!(out.loop_index as usize, (ids.len() - 1) / 3);
+            assert_eq!(g.pose.x, (out.index + 1) as f64);
+        }
+        p.on_status(&status(g.id, GoalState::Reached), t);
+        t += 0.05;
+    }
+    assert_eq!(ids, (1..=9).collect::<Vec<u32>>());
+}
+
+#[test]
+fn loops_zero_runs_forever() {
+    let c = course("waypoints = [[1, 0, 0], [2, 0, 0]]\nloops = 0\n").unwrap();
+    let mut p = Planner::new(&c);
+    assert_eq!(p.total_goals(), None);
+    for tick in 0..1000 {
+        let out = p.step(tick as f64);
+        assert!(!out.done);
+        let g = out.goal.unwrap();
+        assert!(!g.last);
+        assert_eq!(g.id, tick + 1);
+        p.on_status(&status(g.id, GoalState::Reached), tick as f64);
+    }
+}
+
+#[test]
+fn an_aborted_goal_is_reissued_under_a_new_id() {
+    let c = course("waypoints = [[1, 0, 0], [2, 0, 0]]\n").unwrap();
+    let mut p = Planner::new(&c);
+    let first = p.step(0.0).goal.unwrap();
+    p.on_status(&status(first.id, GoalState::Aborted), 0.1);
+    let out = p.step(0.1);
+    let retry = out.goal.unwrap();
+    assert!(out.changed && out.index == 0);
+    assert_eq!(retry.pose, first.pose);
+    assert_ne!(retry.id, first.id);
+    // The old id's reports no longer count.
+    p.on_status(&status(first.id, GoalState::Reached), 0.2);
+    assert!(!p.step(0.2).changed);
+    p.on_status(&status(retry.id, GoalState::Reached), 0.3);
+    assert_eq!(p.step(0.3).index, 1);
+}

@@ -1,0 +1,493 @@
+//! Laptop + robot on two network hosts (namespaces joined by a veth pair, hosts/mod.rs), with
+//! the shipped deployment configs (configs/zenoh/, configs/launch/robot*.toml and laptop*.toml,
+//! installed into a test /etc/omni by deploy/mod.rs): the robot runs the router and the motor
+//! bridge on an emulated MegaPi, the laptop the planner, controller and estimator as clients of
+//! the robot's router.
+//!
+//! The MegaPi emulator runs in this test process: its pty is reachable from every namespace
+//! (the board on the robot's USB), and it timestamps every motor frame it receives.
+//!
+//! Needs root and `ip`; skips with the reason otherwise (and the TLS tests without openssl).
+//! `cargo test -p omni-tests --test two_hosts`; the latency figures:
+//! `cargo test -p omni-tests --test two_hosts -- --ignored latency --nocapture`.
+
+mod deploy;
+mod hosts;
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use deploy::{EtcOmni, skip};
+use hosts::{Host, NsProc, ROBOT_IP, TwoHosts};
+use omni_motor_bridge::{Emulator, EmulatorConfig, MotorRecord};
+
+/// The router's port on the robot (each test has namespaces of its own: no port is shared).
+const PORT: u16 = 7447;
+
+fn two_hosts(test: &str) -> Option<TwoHosts> {
+    match TwoHosts::new() {
+        Ok(h) => Some(h),
+        Err(why) => {
+            skip(test, &why);
+            None
+        }
+    }
+}
+
+/// A probe job (see [`probe`]) as the JSON it is passed in.
+fn job(value: serde_json::Value) -> String {
+    value.to_string()
+}
+
+/// Whether a laptop-side client opens a session to the robot's router with these settings.
+fn laptop_opens(
+    hosts: &TwoHosts,
+    name: &str,
+    zenoh: &std::path::Path,
+    endpoint: &str,
+    user: Option<&str>,
+    credentials: Option<&std::path::Path>,
+    give_up_ms: u64,
+) -> bool {
+    let mut p = hosts.probe(
+        Host::Laptop,
+        name,
+        &job(serde_json::json!({
+            "job": "open", "zenoh": zenoh, "connect": endpoint, "user": user,
+            "credentials": credentials, "give_up_ms": give_up_ms,
+        })),
+    );
+    let status = p.wait_exit(Duration::from_millis(give_up_ms) + Duration::from_secs(20));
+    assert!(status.is_some_and(|s| s.success()), "probe {name} failed:\n{}", p.log());
+    let lines = p.probe_lines();
+    match lines.iter().find(|l| l.starts_with("open ")).map(String::as_str) {
+        Some("open ok") => true,
+        Some(l) if l.starts_with("open refused") => false,
+        other => panic!("probe {name} said {other:?}:\n{}", p.log()),
+    }
+}
+
+#[test]
+fn namespaces_carry_authenticated_zenoh_between_the_hosts() {
+    let test = "namespaces_carry_authenticated_zenoh_between_the_hosts";
+    let Some(hosts) = two_hosts(test) else { return };
+    let etc = EtcOmni::new("ns");
+    let listen = format!("tcp/{ROBOT_IP}:{PORT}");
+    let robot_cfg = etc.config("robot.json5");
+    let router = hosts.omni(
+        Host::Robot,
+        "router",
+        &["router", "--zenoh", robot_cfg.to_str().unwrap(), "--listen", &listen],
+        &[],
+    );
+    let laptop = etc.config("laptop.json5");
+    let users = etc.users();
+    // The router may still be starting: the first client keeps trying for a while.
+    assert!(
+        laptop_opens(&hosts, "operator", &laptop, &listen, Some("operator"), Some(&users), 15_000),
+        "the operator could not reach the robot's router across the link"
+    );
+    let wrong = etc.credentials("wrong", "operator", "not-the-password");
+    assert!(!laptop_opens(&hosts, "wrong", &laptop, &listen, None, Some(&wrong), 1500));
+    assert!(!laptop_opens(&hosts, "anonymous", &laptop, &listen, None, None, 1500));
+    drop(router);
+}
+
+// ---------------------------------------------------------------------------------------------
+// The deployment: robot.toml on the robot, laptop.toml on the laptop.
+
+/// The MegaPi ports of configs/robot.toml's wiring, and the sign of each on the wire for a
+/// forward twist (the left wheels, fl on 3 and rl on 11, are mounted reversed).
+const FORWARD: [(u8, i16); 4] = [(3, -1), (2, 1), (11, -1), (10, 1)];
+
+/// configs/robot.toml's deadman, seconds.
+fn command_timeout_s() -> f64 {
+    let text = std::fs::read_to_string(omni_tests::workspace().join("configs/robot.toml"))
+        .expect("configs/robot.toml");
+    text.lines()
+        .find_map(|l| l.trim().strip_prefix("command_timeout_s"))
+        .and_then(|rest| rest.trim_start().strip_prefix('='))
+        .and_then(|v| v.split('#').next())
+        .and_then(|v| v.trim().parse().ok())
+        .expect("command_timeout_s in configs/robot.toml")
+}
+
+/// A short course for the tests: 0.5 m ahead, then 0.3 m to the left; no dwell.
+const COURSE: &str = "waypoints = [[0.5, 0.0, 0.0], [0.5, 0.3, 0.0]]
+dwell_s = 0.0
+loops = 1
+
+[tolerance]
+xy_m = 0.05
+theta_rad = 0.1
+";
+
+/// Both hosts, the emulated board, and whatever runs on them. Fields drop in order: the
+/// processes first, then the board, the files, the namespaces.
+struct Deployment {
+    procs: Vec<NsProc>,
+    emulator: Emulator,
+    etc: EtcOmni,
+    hosts: TwoHosts,
+    tls: bool,
+}
+
+impl Deployment {
+    /// `None` (after saying why) when this machine cannot run it.
+    fn new(test: &str, tls: bool) -> Option<Deployment> {
+        let hosts = two_hosts(test)?;
+        let etc = EtcOmni::new(if tls { "tls" } else { "plain" });
+        if tls && let Err(why) = etc.make_certs(&[ROBOT_IP]) {
+            skip(test, &why);
+            return None;
+        }
+        let emulator = Emulator::start(EmulatorConfig::default()).expect("the MegaPi emulator");
+        Some(Deployment { procs: Vec::new(), emulator, etc, hosts, tls })
+    }
+
+    /// Where the laptop reaches the robot's router.
+    fn endpoint(&self) -> String {
+        format!("{}/{ROBOT_IP}:{PORT}", if self.tls { "tls" } else { "tcp" })
+    }
+
+    /// Where the robot's own nodes reach it (robot*.toml's `endpoint`).
+    fn robot_local_endpoint(&self) -> String {
+        format!("tcp/127.0.0.1:{}", if self.tls { 7448 } else { 7447 })
+    }
+
+    fn laptop_config(&self) -> PathBuf {
+        self.etc.config(if self.tls { "laptop-tls.json5" } else { "laptop.json5" })
+    }
+
+    /// A shipped launch file installed for this test: configs and secrets from the test
+    /// /etc/omni, the emulator's pty for /dev/megapi, the test course.
+    fn launch_file(&self, name: &str) -> PathBuf {
+        let shipped = omni_tests::workspace().join("configs/launch").join(name);
+        let text = std::fs::read_to_string(&shipped).expect("a shipped launch file");
+        let course = self.etc.dir.join("course.toml");
+        std::fs::write(&course, COURSE).expect("write the course");
+        let etc = self.etc.dir.display().to_string();
+        let text = text
+            .replace("configs/zenoh/", &format!("{etc}/zenoh/"))
+            .replace("/etc/omni/", &format!("{etc}/"))
+            .replace("/dev/megapi", &self.emulator.path().display().to_string())
+            .replace("configs/courses/seed-robot.toml", &course.display().to_string());
+        let path = self.etc.dir.join(name);
+        std::fs::write(&path, text).expect("write the launch file");
+        path
+    }
+
+    fn launch(&mut self, host: Host, env: &[(&str, &str)]) -> usize {
+        let (name, file) = match (host, self.tls) {
+            (Host::Robot, false) => ("robot", "robot.toml"),
+            (Host::Robot, true) => ("robot", "robot-tls.toml"),
+            (Host::Laptop, false) => ("laptop", "laptop.toml"),
+            (Host::Laptop, true) => ("laptop", "laptop-tls.toml"),
+        };
+        let file = self.launch_file(file);
+        let mut args = vec!["launch".to_owned(), file.display().to_string()];
+        if host == Host::Laptop {
+            args.extend(["--endpoint".to_owned(), self.endpoint()]);
+        }
+        let users = self.etc.users().display().to_string();
+        let mut env: Vec<(&str, &str)> = env.to_vec();
+        env.push((omni_runtime::session::CREDENTIALS_ENV, &users));
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let p = self.hosts.omni(host, name, &args, &env);
+        self.procs.push(p);
+        self.procs.len() - 1
+    }
+
+    /// Starts robot.toml and waits until the bridge serves: it opened the port and zeroed the
+    /// four motors.
+    fn start_robot(&mut self, env: &[(&str, &str)]) -> usize {
+        let i = self.launch(Host::Robot, env);
+        let (ok, records) = self.emulator.wait_for(Duration::from_secs(30), |r| {
+            FORWARD.iter().all(|(port, _)| r.iter().any(|m| m.port == *port))
+        });
+        assert!(ok, "the bridge never zeroed the motors: {records:?}\n{}", self.procs[i].log());
+        i
+    }
+
+    /// A probe on `host` watching the robot's liveliness tokens (`alive <key>`, `gone <key>`).
+    fn watch_alive(&mut self) -> usize {
+        let job = job(serde_json::json!({
+            "job": "watch_alive", "zenoh": self.etc.config("local.json5"),
+            "connect": self.robot_local_endpoint(), "user": "viewer",
+            "credentials": self.etc.users(), "robot": "robot",
+        }));
+        let p = self.hosts.probe(Host::Robot, "watch-alive", &job);
+        self.procs.push(p);
+        self.procs.len() - 1
+    }
+
+    /// `omni drive ARGS` on the laptop as `user`; its exit status.
+    fn drive(&mut self, user: &str, args: &[&str]) -> std::process::ExitStatus {
+        let zenoh = self.laptop_config().display().to_string();
+        let users = self.etc.users().display().to_string();
+        let endpoint = self.endpoint();
+        let mut all = vec![
+            "drive", "--robot", "robot", "--zenoh", &zenoh, "--connect", &endpoint, "--user", user,
+            "--credentials", &users,
+        ];
+        all.extend_from_slice(args);
+        let mut p = self.hosts.omni(Host::Laptop, &format!("drive-{user}"), &all, &[]);
+        let status = p.wait_exit(Duration::from_secs(30));
+        let log = p.log();
+        self.procs.push(p);
+        status.unwrap_or_else(|| panic!("omni drive as {user} did not finish:\n{log}"))
+    }
+}
+
+/// What each port ran at, record by record: (time, duties by FORWARD's port order) after each.
+fn duty_states(records: &[MotorRecord]) -> Vec<(Instant, [i16; 4])> {
+    let mut now = [0i16; 4];
+    records
+        .iter()
+        .map(|r| {
+            if let Some(i) = FORWARD.iter().position(|(p, _)| *p == r.port) {
+                now[i] = r.duty;
+            }
+            (r.at, now)
+        })
+        .collect()
+}
+
+/// The checks every course run shares: real frames on the wiring's ports, zeros first, the
+/// robot driven forward on the wire's signs, zeros at the end.
+fn check_course_frames(records: &[MotorRecord]) {
+    assert!(!records.is_empty(), "no motor frames at all");
+    for r in records {
+        assert!(FORWARD.iter().any(|(p, _)| *p == r.port), "a frame for port {}: {r:?}", r.port);
+        assert!(r.duty.abs() <= 255, "a duty beyond the firmware's range: {r:?}");
+        assert_eq!(r.opening, 1, "the bridge reopened the port: {r:?}");
+    }
+    assert!(records.iter().take(4).all(|r| r.duty == 0), "the first update is not zeros: {:?}", &records[..4]);
+    let forward = duty_states(records).iter().any(|(_, d)| {
+        d.iter().zip(FORWARD).all(|(duty, (_, sign))| *duty != 0 && duty.signum() == sign)
+    });
+    assert!(forward, "the robot was never driven forward on the wire's signs");
+}
+
+/// Waits until all four motors are at zero; the records.
+fn wait_all_zero(emulator: &Emulator, timeout: Duration) -> Vec<MotorRecord> {
+    let (ok, records) = emulator.wait_for(timeout, |r| {
+        duty_states(r).last().is_some_and(|(_, d)| d.iter().all(|x| *x == 0))
+    });
+    assert!(ok, "the motors did not come to zero");
+    records
+}
+
+/// A course over the link: the laptop launch ends by itself when the planner is done.
+fn run_course(test: &str, tls: bool, robot_env: &[(&str, &str)], laptop_env: &[(&str, &str)]) {
+    let Some(mut d) = Deployment::new(test, tls) else { return };
+    d.start_robot(robot_env);
+    let laptop = d.launch(Host::Laptop, laptop_env);
+    let status = d.procs[laptop].wait_exit(Duration::from_secs(90));
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "the course did not complete ({status:?}):\n{}",
+        d.procs[laptop].log()
+    );
+    let records = wait_all_zero(&d.emulator, Duration::from_secs(5));
+    check_course_frames(&records);
+    let robot = &mut d.procs[0];
+    assert!(robot.is_running(), "the robot's launch died:\n{}", robot.log());
+}
+
+#[test]
+fn short_course_completes_across_the_link() {
+    run_course("short_course_completes_across_the_link", false, &[], &[]);
+}
+
+#[test]
+fn short_course_completes_across_the_link_over_mutual_tls() {
+    run_course("short_course_completes_across_the_link_over_mutual_tls", true, &[], &[]);
+}
+
+/// The hosts' clocks disagree by two hours (stamps shifted on both sides): every staleness
+/// check is on local receive time, so nothing notices.
+#[test]
+fn clocks_two_hours_apart_change_nothing() {
+    let hour_ns = 3_600_000_000_000i64;
+    let (ahead, behind) = (hour_ns.to_string(), (-hour_ns).to_string());
+    run_course(
+        "clocks_two_hours_apart_change_nothing",
+        false,
+        &[(omni_runtime::clock::STAMP_OFFSET_ENV, &behind)],
+        &[(omni_runtime::clock::STAMP_OFFSET_ENV, &ahead)],
+    );
+}
+
+#[test]
+fn cut_link_stops_the_motors_and_the_course_resumes_when_it_returns() {
+    let test = "cut_link_stops_the_motors_and_the_course_resumes_when_it_returns";
+    let Some(mut d) = Deployment::new(test, false) else { return };
+    let robot = d.start_robot(&[]);
+    let watch = d.watch_alive();
+    let laptop = d.launch(Host::Laptop, &[]);
+    let is_moving = |r: &[MotorRecord]| duty_states(r).last().is_some_and(|(_, d)| d.iter().any(|x| *x != 0));
+    let (moving, _) = d.emulator.wait_for(Duration::from_secs(60), is_moving);
+    assert!(moving, "the robot never moved:\n{}", d.procs[laptop].log());
+
+    d.hosts.cut_link();
+    let cut = Instant::now();
+    // Nothing crosses any more: the bridge's deadman must stop the motors by itself.
+    let records = wait_all_zero(&d.emulator, Duration::from_secs(3));
+    let zero_at = duty_states(&records)
+        .iter()
+        .rev()
+        .take_while(|(at, d)| *at >= cut && d.iter().all(|x| *x == 0))
+        .last()
+        .map(|(at, _)| *at)
+        .unwrap_or(cut);
+    let stopped_after = zero_at.saturating_duration_since(cut);
+    eprintln!("link cut: all motors at zero {:.1} ms later", stopped_after.as_secs_f64() * 1e3);
+    let bound = Duration::from_secs_f64(command_timeout_s()) + Duration::from_millis(20);
+    assert!(stopped_after <= bound, "motors at zero {stopped_after:?} after the cut (> {bound:?})");
+
+    // The bridge stays up: it keeps writing (keepalive zeros) and never reopens the port.
+    let (alive, _) = d.emulator.wait_for(Duration::from_secs(5), |r| {
+        r.iter().any(|m| m.at > zero_at + Duration::from_millis(300))
+    });
+    assert!(alive && d.procs[robot].is_running(), "the bridge stopped:\n{}", d.procs[robot].log());
+    // The router gives the laptop up once the link's lease expires...
+    omni_tests::eventually("the router to drop the laptop's controller", Duration::from_secs(20), || {
+        d.procs[watch].probe_lines().iter().any(|l| l == "gone omni/robot/alive/controller")
+    });
+    let restored = Instant::now();
+    d.hosts.restore_link();
+    // ...and the laptop comes back by itself, and the course goes on to its end.
+    omni_tests::eventually("the laptop's controller to reconnect", Duration::from_secs(20), || {
+        let lines = d.procs[watch].probe_lines();
+        lines.iter().filter(|l| *l == "alive omni/robot/alive/controller").count() >= 2
+    });
+    let (resumed, _) = d.emulator.wait_for(Duration::from_secs(30), |r| {
+        duty_states(r).iter().any(|(at, d)| *at > restored && d.iter().any(|x| *x != 0))
+    });
+    assert!(resumed, "the robot did not move again after the link came back");
+    let status = d.procs[laptop].wait_exit(Duration::from_secs(90));
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "the course did not complete after the link came back ({status:?}):\n{}",
+        d.procs[laptop].log()
+    );
+    let records = wait_all_zero(&d.emulator, Duration::from_secs(5));
+    check_course_frames(&records);
+    assert!(d.procs[robot].is_running(), "the robot's launch died:\n{}", d.procs[robot].log());
+}
+
+/// Nobody without a password gets a session; an authenticated user who is not a commander
+/// (`planner`) publishes twists that never reach a motor; the `operator` drives.
+fn strangers_and_planners_cannot_move_the_robot(test: &str, tls: bool) {
+    let Some(mut d) = Deployment::new(test, tls) else { return };
+    d.start_robot(&[]);
+    let laptop = d.laptop_config();
+    let endpoint = d.endpoint();
+    let wrong = d.etc.credentials("wrong", "operator", "not-the-password");
+    let users = d.etc.users();
+    // A control: with the right password the same client gets in.
+    let ok = laptop_opens(&d.hosts, "viewer", &laptop, &endpoint, Some("viewer"), Some(&users), 15_000);
+    assert!(ok, "the viewer could not reach the robot's router");
+    assert!(!laptop_opens(&d.hosts, "wrong", &laptop, &endpoint, None, Some(&wrong), 1500));
+    assert!(!laptop_opens(&d.hosts, "anonymous", &laptop, &endpoint, None, None, 1500));
+
+    let status = d.drive("planner", &["--vx", "0.2", "--duration", "1", "--wait", "10"]);
+    assert!(status.success(), "omni drive as planner: {status}");
+    let records = d.emulator.records();
+    let moved: Vec<&MotorRecord> = records.iter().filter(|r| r.duty != 0).collect();
+    assert!(moved.is_empty(), "the planner's twists moved a motor: {moved:?}");
+    assert!(records.len() >= 8, "the bridge wrote too little to tell: {records:?}");
+
+    let status = d.drive("operator", &["--vx", "0.2", "--duration", "1", "--wait", "10"]);
+    assert!(status.success(), "omni drive as operator: {status}");
+    let records = wait_all_zero(&d.emulator, Duration::from_secs(5));
+    let forward = duty_states(&records).iter().any(|(_, d)| {
+        d.iter().zip(FORWARD).all(|(duty, (_, sign))| *duty != 0 && duty.signum() == sign)
+    });
+    assert!(forward, "the operator's drive did not move the robot forward: {records:?}");
+}
+
+#[test]
+fn strangers_and_planners_cannot_move_the_robot_across_the_link() {
+    strangers_and_planners_cannot_move_the_robot(
+        "strangers_and_planners_cannot_move_the_robot_across_the_link",
+        false,
+    );
+}
+
+#[test]
+fn strangers_and_planners_cannot_move_the_robot_over_mutual_tls() {
+    strangers_and_planners_cannot_move_the_robot(
+        "strangers_and_planners_cannot_move_the_robot_over_mutual_tls",
+        true,
+    );
+}
+
+/// Not a test: the two-host tests run this test executable inside a namespace with
+/// `OMNI_PROBE` set to a JSON job, to do what `omni` has no command for. It prints its
+/// findings as `PROBE ...` lines. Without `OMNI_PROBE` it does nothing.
+#[test]
+#[ignore = "a helper the two-host tests run inside a network namespace"]
+fn probe() {
+    let Ok(text) = std::env::var("OMNI_PROBE") else { return };
+    let job: serde_json::Value = serde_json::from_str(&text).expect("OMNI_PROBE is JSON");
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("tokio runtime");
+    match job["job"].as_str() {
+        Some("open") => rt.block_on(probe_open(&job)),
+        Some("watch_alive") => rt.block_on(probe_watch_alive(&job)),
+        other => panic!("unknown probe job {other:?}"),
+    }
+}
+
+fn zenoh_args(job: &serde_json::Value) -> omni_runtime::ZenohArgs {
+    let s = |k: &str| job[k].as_str().map(str::to_owned);
+    omni_runtime::ZenohArgs {
+        zenoh: s("zenoh").map(Into::into),
+        connect: s("connect").into_iter().collect(),
+        user: s("user"),
+        credentials: s("credentials").map(Into::into),
+        ..Default::default()
+    }
+}
+
+/// `open`: opens a session (giving up after `give_up_ms`), says `open ok` or `open refused`.
+async fn probe_open(job: &serde_json::Value) {
+    let mut config = omni_runtime::session::config(&zenoh_args(job)).expect("probe config");
+    let give_up_ms = job["give_up_ms"].as_u64().unwrap_or(1500);
+    config.insert_json5("connect/timeout_ms", &give_up_ms.to_string()).expect("timeout");
+    config.insert_json5("connect/exit_on_failure", "true").expect("exit_on_failure");
+    match zenoh::open(config).await {
+        Ok(session) => {
+            println!("PROBE open ok");
+            let _ = session.close().await;
+        }
+        Err(e) => println!("PROBE open refused: {e}"),
+    }
+}
+
+/// `watch_alive`: prints `alive KEY` / `gone KEY` for the robot's liveliness tokens until killed.
+async fn probe_watch_alive(job: &serde_json::Value) {
+    let config = omni_runtime::session::config(&zenoh_args(job)).expect("probe config");
+    let session = zenoh::open(config).await.expect("the watcher opens a session");
+    let robot = job["robot"].as_str().unwrap_or("robot");
+    let _subscriber = session
+        .liveliness()
+        .declare_subscriber(format!("omni/{robot}/alive/*"))
+        .history(true)
+        .callback(|s| {
+            let what = match s.kind() {
+                zenoh::sample::SampleKind::Put => "alive",
+                zenoh::sample::SampleKind::Delete => "gone",
+            };
+            println!("PROBE {what} {}", s.key_expr());
+        })
+        .await
+        .expect("liveliness subscriber");
+    println!("PROBE watching");
+    std::future::pending::<()>().await;
+}
