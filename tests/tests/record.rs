@@ -10,8 +10,8 @@ use std::time::Duration;
 
 use omni_protocol::codec::Message;
 use omni_protocol::{
-    EStop, Goal, GoalState, GoalStatus, Header, Pose2, PoseEstimate, Tolerance, Topic, Twist2, TwistCmd, Wheel,
-    WheelDutyCmd, WheelState,
+    EStop, Goal, GoalState, GoalStatus, Header, Pose2, PoseEstimate, Tolerance, Topic, Twist2,
+    TwistCmd, Wheel, WheelDutyCmd, WheelState,
 };
 use omni_runtime::Node;
 use omni_tests::{Proc, Stack, eventually, run};
@@ -51,10 +51,11 @@ impl<T: Message> Sender<T> {
 }
 
 fn tmp_dir(name: &str) -> PathBuf {
-    let dir = omni_tests::workspace()
-        .join("target")
-        .join("omni-tests")
-        .join(format!("{name}-{}-{}", std::process::id(), omni_tests::unique_robot("d")));
+    let dir = omni_tests::workspace().join("target").join("omni-tests").join(format!(
+        "{name}-{}-{}",
+        std::process::id(),
+        omni_tests::unique_robot("d")
+    ));
     std::fs::create_dir_all(&dir).expect("cannot create a test directory");
     dir
 }
@@ -63,7 +64,8 @@ fn tmp_dir(name: &str) -> PathBuf {
 /// at, if any.
 fn stream(path: &Path) -> (Vec<mcap::Message<'static>>, Option<String>) {
     let Ok(bytes) = std::fs::read(path) else { return (Vec::new(), Some("no file yet".into())) };
-    let Ok(reader) = mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+    let Ok(reader) =
+        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
     else {
         return (Vec::new(), Some("not MCAP yet".into()));
     };
@@ -88,7 +90,11 @@ fn start_recorder(stack: &mut Stack, out: &Path, keys: &[&str]) {
 }
 
 fn rt() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("tokio runtime")
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("tokio runtime")
 }
 
 fn pose(i: u64) -> PoseEstimate {
@@ -101,7 +107,11 @@ fn pose(i: u64) -> PoseEstimate {
 
 fn wheels(i: u64) -> WheelState {
     let d = (i % 255) as i16;
-    WheelState { header: Header::default(), omega: [0.1 * d as f64, -0.2, 0.3, 1e-7], duty: [d, -d, 0, 255] }
+    WheelState {
+        header: Header::default(),
+        omega: [0.1 * d as f64, -0.2, 0.3, 1e-7],
+        duty: [d, -d, 0, 255],
+    }
 }
 
 fn stop_recorder(stack: &mut Stack) {
@@ -179,7 +189,9 @@ fn record_writes_json_with_schemas_and_every_published_message() {
             }
         }
         estop_pub.put(EStop::new(Header::default(), true, "test ✓")).await;
-        duty_pub.put(WheelDutyCmd { header: Header::default(), wheel: Wheel::RearLeft, duty: -40 }).await;
+        duty_pub
+            .put(WheelDutyCmd { header: Header::default(), wheel: Wheel::RearLeft, duty: -40 })
+            .await;
         *published.entry(key(Topic::CmdEStop)).or_default() += 1;
         *published.entry(key(Topic::CmdWheelDuty)).or_default() += 1;
         // Everything is in the file (the recorder flushes every 0.5 s) before we stop it.
@@ -212,7 +224,11 @@ fn record_writes_json_with_schemas_and_every_published_message() {
         assert_eq!(m.channel.message_encoding, "json", "{}", m.channel.topic);
         let schema = m.channel.schema.as_ref().expect("json channels have a schema");
         assert_eq!(schema.encoding, "jsonschema");
-        assert!(zenoh_encoding.ends_with(&format!("{}/1", schema.name)), "{zenoh_encoding} vs {}", schema.name);
+        assert!(
+            zenoh_encoding.ends_with(&format!("{}/1", schema.name)),
+            "{zenoh_encoding} vs {}",
+            schema.name
+        );
         let validator = validators.entry(schema.name.clone()).or_insert_with(|| {
             let s: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
             assert_eq!(s["$schema"], "http://json-schema.org/draft-07/schema#");
@@ -223,7 +239,11 @@ fn record_writes_json_with_schemas_and_every_published_message() {
         if let Err(e) = validator.validate(&value) {
             panic!("{} message {value} does not match its schema: {e}", schema.name);
         }
-        assert_eq!(m.publish_time, value["header"]["stamp_ns"].as_u64().unwrap(), "publish_time = header stamp");
+        assert_eq!(
+            m.publish_time,
+            value["header"]["stamp_ns"].as_u64().unwrap(),
+            "publish_time = header stamp"
+        );
         assert!(m.log_time > 0);
     }
     assert_eq!(counts, published);
@@ -250,7 +270,8 @@ fn record_writes_json_with_schemas_and_every_published_message() {
     assert!(info.contains("complete"), "{info}");
     assert!(info.contains(&key(Topic::StatePose)) && info.contains("omni.PoseEstimate"), "{info}");
     assert!(info.contains(&format!("messages:  {}", stats.message_count)), "{info}");
-    for (file, extra) in [("traj.svg", None), ("traj.png", None), ("wheels.svg", Some("--wheels"))] {
+    for (file, extra) in [("traj.svg", None), ("traj.png", None), ("wheels.svg", Some("--wheels"))]
+    {
         let img = dir.join(file);
         let mut args = vec!["plot", out.to_str().unwrap(), "-o", img.to_str().unwrap()];
         args.extend(extra);
@@ -259,7 +280,10 @@ fn record_writes_json_with_schemas_and_every_published_message() {
         assert!(std::fs::metadata(&img).unwrap().len() > 1000, "{file} is too small");
     }
     let svg = std::fs::read_to_string(dir.join("traj.svg")).unwrap();
-    assert!(svg.contains("estimate") && svg.contains("truth") && svg.contains("waypoints"), "legend");
+    assert!(
+        svg.contains("estimate") && svg.contains("truth") && svg.contains("waypoints"),
+        "legend"
+    );
 }
 
 /// A recorder killed with -9 leaves a file that reads back to the last flushed chunk.
@@ -278,7 +302,9 @@ fn recorder_killed_with_sigkill_leaves_a_readable_file() {
         for i in 0..first_batch as u64 {
             publisher.put(pose(i)).await;
         }
-        eventually("the first batch to be flushed", WAIT, || count_on(&stream(&out).0, &pose_key) >= first_batch);
+        eventually("the first batch to be flushed", WAIT, || {
+            count_on(&stream(&out).0, &pose_key) >= first_batch
+        });
         // More, still being written when the recorder dies.
         for i in first_batch as u64..first_batch as u64 + 500 {
             publisher.put(pose(i)).await;
@@ -288,12 +314,20 @@ fn recorder_killed_with_sigkill_leaves_a_readable_file() {
     });
 
     let bytes = std::fs::read(&out).unwrap();
-    assert!(mcap::Summary::read(&bytes).map(|s| s.is_none()).unwrap_or(true), "a killed recorder writes no summary");
+    assert!(
+        mcap::Summary::read(&bytes).map(|s| s.is_none()).unwrap_or(true),
+        "a killed recorder writes no summary"
+    );
     let (messages, _end) = stream(&out);
-    assert!(messages.len() >= first_batch, "only {} of the flushed {first_batch} messages", messages.len());
+    assert!(
+        messages.len() >= first_batch,
+        "only {} of the flushed {first_batch} messages",
+        messages.len()
+    );
     // A prefix of what was published: seq 0, 1, 2, ... with nothing missing or damaged.
     for (i, m) in messages.iter().enumerate() {
-        let p: PoseEstimate = serde_json::from_slice(&m.data).expect("every message read back is whole");
+        let p: PoseEstimate =
+            serde_json::from_slice(&m.data).expect("every message read back is whole");
         assert_eq!(p.header.seq, i as u64);
         assert_eq!(p.pose, pose(i as u64).pose);
     }
@@ -340,9 +374,11 @@ struct RateReport {
 /// Recorder CPU seconds (user + system) and resident kB, from /proc.
 fn proc_usage(pid: u32) -> (f64, u64) {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-    let fields: Vec<&str> = stat.rsplit_once(')').map(|(_, r)| r.split_whitespace().collect()).unwrap_or_default();
+    let fields: Vec<&str> =
+        stat.rsplit_once(')').map(|(_, r)| r.split_whitespace().collect()).unwrap_or_default();
     // After the ")" field 0 is state; utime and stime are fields 11 and 12.
-    let ticks: f64 = fields.get(11..13).map_or(0.0, |f| f.iter().filter_map(|v| v.parse::<f64>().ok()).sum());
+    let ticks: f64 =
+        fields.get(11..13).map_or(0.0, |f| f.iter().filter_map(|v| v.parse::<f64>().ok()).sum());
     // SAFETY: sysconf has no preconditions.
     let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
@@ -382,13 +418,16 @@ fn record_at_rate(rate_hz: u64, duration: Duration, blocking: bool) -> RateRepor
         }
         publish_s = start.elapsed().as_secs_f64();
         if blocking {
-            eventually("every message in the file", WAIT, || count_on(&stream(&out).0, &key) as u64 >= total);
+            eventually("every message in the file", WAIT, || {
+                count_on(&stream(&out).0, &key) as u64 >= total
+            });
         } else {
             // Dropped samples never arrive: wait for the last one (or give up after WAIT).
             let deadline = std::time::Instant::now() + WAIT;
             while std::time::Instant::now() < deadline {
                 let msgs = stream(&out).0;
-                let last = msgs.last().and_then(|m| serde_json::from_slice::<WheelState>(&m.data).ok());
+                let last =
+                    msgs.last().and_then(|m| serde_json::from_slice::<WheelState>(&m.data).ok());
                 if last.is_some_and(|w| w.header.seq + 1 == total) {
                     break;
                 }
@@ -449,7 +488,11 @@ fn echo_json_lines_match_published_values() {
             if echo.wait_exit(Duration::from_millis(20)).is_some() {
                 break;
             }
-            assert!(std::time::Instant::now() < deadline, "echo never printed 6 samples: {}", echo.log());
+            assert!(
+                std::time::Instant::now() < deadline,
+                "echo never printed 6 samples: {}",
+                echo.log()
+            );
         }
         node.close("done").await;
     });
@@ -460,7 +503,8 @@ fn echo_json_lines_match_published_values() {
     let mut good = 0;
     let mut bad = 0;
     for line in lines {
-        let v: serde_json::Value = serde_json::from_str(line).unwrap_or_else(|e| panic!("{line}: {e}"));
+        let v: serde_json::Value =
+            serde_json::from_str(line).unwrap_or_else(|e| panic!("{line}: {e}"));
         assert_eq!(v["key"], key.as_str());
         assert!(v["received_ns"].as_u64().unwrap() > 0);
         if v.get("error").is_some() {
@@ -469,7 +513,8 @@ fn echo_json_lines_match_published_values() {
         } else {
             let p: PoseEstimate = serde_json::from_value(v.clone()).unwrap();
             assert_eq!(v["type"], "omni.PoseEstimate");
-            let published = sent.iter().find(|s| s.header.seq == p.header.seq).expect("a published seq");
+            let published =
+                sent.iter().find(|s| s.header.seq == p.header.seq).expect("a published seq");
             assert_eq!(&p, published, "{line}");
             good += 1;
         }
@@ -521,7 +566,16 @@ fn replay_republishes_the_exact_payloads() {
         node.close("done").await;
     });
     let (code, _, err) = run(
-        &["replay", first.to_str().unwrap(), "--speed", "0", "--robot", &other, "--connect", &endpoint],
+        &[
+            "replay",
+            first.to_str().unwrap(),
+            "--speed",
+            "0",
+            "--robot",
+            &other,
+            "--connect",
+            &endpoint,
+        ],
         WAIT,
     );
     assert_eq!(code, Some(0), "{err}");
@@ -565,4 +619,133 @@ fn bad_files_and_flags_exit_2() {
     let (code, _, err) = run(&["plot", not_mcap.to_str().unwrap(), "-o", "out.jpg"], WAIT);
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains(".svg or .png"), "{err}");
+}
+
+/// Poses of `key` in `path` by header seq, once the estimator is done: the pose for the last
+/// wheel state (seq `last`) is in, or the count has not grown for a second (the estimator's
+/// omni-runtime publisher drops under congestion, so the last one may never come).
+fn settled_poses(path: &Path, key: &str, last: u64) -> BTreeMap<u64, PoseEstimate> {
+    let deadline = std::time::Instant::now() + WAIT;
+    let mut seen = (0usize, std::time::Instant::now());
+    loop {
+        let poses: BTreeMap<u64, PoseEstimate> = stream(path)
+            .0
+            .iter()
+            .filter(|m| m.channel.topic == key)
+            .filter_map(|m| serde_json::from_slice::<PoseEstimate>(&m.data).ok())
+            .map(|p| (p.header.seq, p))
+            .collect();
+        if poses.contains_key(&last) {
+            return poses;
+        }
+        if poses.len() != seen.0 {
+            seen = (poses.len(), std::time::Instant::now());
+        } else if !poses.is_empty() && seen.1.elapsed() > Duration::from_secs(1) {
+            return poses;
+        }
+        assert!(std::time::Instant::now() < deadline, "no poses settled in {}", path.display());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Record wheel states and the estimator's poses; replay the wheel states into a fresh
+/// estimator (another robot name): every pose it publishes equals the recorded pose with the
+/// same sequence number.
+#[test]
+fn replay_into_a_fresh_estimator_reproduces_the_poses() {
+    let mut stack = Stack::new("replay-est");
+    let dir = tmp_dir("replay-est");
+    let first = dir.join("run.mcap");
+    let second = dir.join("again.mcap");
+    stack.node("estimator", &[]);
+    start_recorder(&mut stack, &first, &[]);
+    let n = 300u64;
+    let robot = stack.robot.clone();
+    let pose_key = format!("omni/{robot}/state/pose");
+    let wheels_key = format!("omni/{robot}/state/wheels");
+    rt().block_on(async {
+        let node = Node::start("test-wheels", &stack.client_args()).await.expect("session");
+        node.wait_for(&["estimator", "record"], WAIT).await.expect("estimator and recorder alive");
+        let mut wheel_pub = Sender::<WheelState>::new(&node, Topic::StateWheels).await;
+        // 100 Hz, a gentle pace: the estimator's own publisher drops under congestion.
+        let mut tick = tokio::time::interval(Duration::from_millis(10));
+        for i in 0..n {
+            tick.tick().await;
+            let t = i as f64 * 0.05;
+            let (v, w) = (6.0 + 3.0 * t.sin(), 3.0 * (0.5 * t).cos());
+            wheel_pub
+                .put(WheelState {
+                    header: Header::default(),
+                    omega: [v - w, v + w, v - w * 0.5, v + w * 0.5],
+                    duty: [20, 21, 22, 23],
+                })
+                .await;
+        }
+        eventually("every wheel state recorded", WAIT, || {
+            count_on(&stream(&first).0, &wheels_key) as u64 >= n
+        });
+        node.close("done").await;
+    });
+    let recorded = settled_poses(&first, &pose_key, n - 1);
+    stop_recorder(&mut stack);
+
+    let fresh = omni_tests::unique_robot("fresh");
+    let endpoint = stack.endpoint();
+    let _estimator = omni_tests::spawn(
+        "estimator-2",
+        &["estimator", "--robot", &fresh, "--connect", &endpoint],
+        &[],
+    );
+    let _recorder = omni_tests::spawn(
+        "record-2",
+        &[
+            "record",
+            "pose",
+            "-o",
+            second.to_str().unwrap(),
+            "--robot",
+            &fresh,
+            "--connect",
+            &endpoint,
+        ],
+        &[],
+    );
+    rt().block_on(async {
+        let mut args = stack.client_args();
+        args.robot = omni_tests::RobotName::new(&fresh).unwrap();
+        let node = Node::start("test-waiter", &args).await.expect("session");
+        node.wait_for(&["estimator", "record"], WAIT).await.expect("fresh estimator and recorder");
+        node.close("done").await;
+    });
+    let (code, _, err) = run(
+        &[
+            "replay",
+            first.to_str().unwrap(),
+            "--keys",
+            "wheels",
+            "--robot",
+            &fresh,
+            "--connect",
+            &endpoint,
+        ],
+        WAIT,
+    );
+    assert_eq!(code, Some(0), "{err}");
+    let replayed = settled_poses(&second, &format!("omni/{fresh}/state/pose"), n - 1);
+
+    let common: Vec<u64> = recorded.keys().filter(|s| replayed.contains_key(s)).copied().collect();
+    assert!(
+        common.len() as u64 >= n * 8 / 10,
+        "too few poses to compare: recorded {}, replayed {}, common {} of {n}",
+        recorded.len(),
+        replayed.len(),
+        common.len()
+    );
+    for seq in &common {
+        let (a, b) = (&recorded[seq], &replayed[seq]);
+        assert_eq!((a.pose, a.twist), (b.pose, b.twist), "pose seq {seq}");
+    }
+    // It moved: the comparison is not of two streams of zeros.
+    let last = recorded.values().last().unwrap().pose;
+    assert!(last.x.hypot(last.y) > 0.2 && last.theta.abs() > 0.05, "{last:?}");
 }

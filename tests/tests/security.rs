@@ -147,7 +147,11 @@ async fn check_policy(etc: &EtcOmni, laptop: &str, nodes_at: &str, bridge_at: &s
     // sync after them (round trips through the router) gives them ample time to arrive.
     let planner = open_as(etc.config(laptop), nodes_at.to_owned(), "planner").await;
     sync(&planner, &robot, &inbox, "planner-again").await;
-    assert!(inbox.keys_with("guest").is_empty(), "the guest got through: {:?}", inbox.keys_with("guest"));
+    assert!(
+        inbox.keys_with("guest").is_empty(),
+        "the guest got through: {:?}",
+        inbox.keys_with("guest")
+    );
 
     // Commanders: their twists reach the bridge.
     for user in ["operator", "controller"] {
@@ -164,7 +168,9 @@ async fn check_policy(etc: &EtcOmni, laptop: &str, nodes_at: &str, bridge_at: &s
     let _token = token.expect("declare a liveliness token");
     let _bridge_token =
         bridge.liveliness().declare_token(format!("omni/{robot}/alive/motor-bridge")).await;
-    for (who, session, node) in [("bridge", &bridge, "planner"), ("planner", &planner, "motor-bridge")] {
+    for (who, session, node) in
+        [("bridge", &bridge, "planner"), ("planner", &planner, "motor-bridge")]
+    {
         let key = format!("omni/{robot}/alive/{node}");
         let deadline = Instant::now() + Duration::from_secs(10);
         loop {
@@ -189,7 +195,8 @@ fn shipped_configs_load_and_agree() {
         zenoh::Config::from_file(etc.config(name))
             .unwrap_or_else(|e| panic!("configs/zenoh/{name} does not load: {e}"))
     };
-    let get = |c: &zenoh::Config, key: &str| c.get_json(key).unwrap_or_else(|e| panic!("{key}: {e}"));
+    let get =
+        |c: &zenoh::Config, key: &str| c.get_json(key).unwrap_or_else(|e| panic!("{key}: {e}"));
     let robot = load("robot.json5");
     let robot_tls = load("robot-tls.json5");
     assert_eq!(get(&robot, "mode"), "\"router\"");
@@ -243,7 +250,8 @@ async fn only_known_users_with_their_password_get_a_session() {
         ("an unknown user", client(&laptop, &at, None, Some(&unknown), REFUSED_AFTER_MS)),
     ];
     let results =
-        futures_join(refused.into_iter().map(|(what, c)| async move { (what, opens(c).await) })).await;
+        futures_join(refused.into_iter().map(|(what, c)| async move { (what, opens(c).await) }))
+            .await;
     for (what, opened) in results {
         assert!(!opened, "a client with {what} opened a session");
     }
@@ -307,7 +315,8 @@ async fn mutual_tls_refuses_clients_without_the_robots_certificates() {
         ),
     ];
     let results =
-        futures_join(refused.into_iter().map(|(what, c)| async move { (what, opens(c).await) })).await;
+        futures_join(refused.into_iter().map(|(what, c)| async move { (what, opens(c).await) }))
+            .await;
     for (what, opened) in results {
         assert!(!opened, "a client with {what} opened a session");
     }
@@ -322,8 +331,7 @@ async fn only_commanders_reach_the_bridge_over_mutual_tls() {
     }
     let tls_at = format!("tls/127.0.0.1:{}", free_port());
     let tcp_at = format!("tcp/127.0.0.1:{}", free_port());
-    let _router =
-        router(&etc.config("robot-tls.json5"), &[tls_at.clone(), tcp_at.clone()]).await;
+    let _router = router(&etc.config("robot-tls.json5"), &[tls_at.clone(), tcp_at.clone()]).await;
     check_policy(&etc, "laptop-tls.json5", &tls_at, &tcp_at).await;
 }
 

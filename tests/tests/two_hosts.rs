@@ -223,19 +223,36 @@ impl Deployment {
 
     /// `omni drive ARGS` on the laptop as `user`; its exit status.
     fn drive(&mut self, user: &str, args: &[&str]) -> std::process::ExitStatus {
+        let mut all = vec!["drive"];
+        all.extend_from_slice(args);
+        self.laptop_tool(user, &all).0
+    }
+
+    /// `omni ARGS` on the laptop as `user`, to completion: exit status and output.
+    fn laptop_tool(&mut self, user: &str, args: &[&str]) -> (std::process::ExitStatus, String) {
         let zenoh = self.laptop_config().display().to_string();
         let users = self.etc.users().display().to_string();
         let endpoint = self.endpoint();
-        let mut all = vec![
-            "drive", "--robot", "robot", "--zenoh", &zenoh, "--connect", &endpoint, "--user", user,
-            "--credentials", &users,
-        ];
-        all.extend_from_slice(args);
-        let mut p = self.hosts.omni(Host::Laptop, &format!("drive-{user}"), &all, &[]);
+        let mut all = args.to_vec();
+        all.extend([
+            "--robot",
+            "robot",
+            "--zenoh",
+            &zenoh,
+            "--connect",
+            &endpoint,
+            "--user",
+            user,
+            "--credentials",
+            &users,
+        ]);
+        let mut p = self.hosts.omni(Host::Laptop, &format!("{}-{user}", args[0]), &all, &[]);
         let status = p.wait_exit(Duration::from_secs(30));
         let log = p.log();
         self.procs.push(p);
-        status.unwrap_or_else(|| panic!("omni drive as {user} did not finish:\n{log}"))
+        let status =
+            status.unwrap_or_else(|| panic!("omni {args:?} as {user} did not finish:\n{log}"));
+        (status, log)
     }
 }
 
@@ -262,7 +279,11 @@ fn check_course_frames(records: &[MotorRecord]) {
         assert!(r.duty.abs() <= 255, "a duty beyond the firmware's range: {r:?}");
         assert_eq!(r.opening, 1, "the bridge reopened the port: {r:?}");
     }
-    assert!(records.iter().take(4).all(|r| r.duty == 0), "the first update is not zeros: {:?}", &records[..4]);
+    assert!(
+        records.iter().take(4).all(|r| r.duty == 0),
+        "the first update is not zeros: {:?}",
+        &records[..4]
+    );
     let forward = duty_states(records).iter().any(|(_, d)| {
         d.iter().zip(FORWARD).all(|(duty, (_, sign))| *duty != 0 && duty.signum() == sign)
     });
@@ -326,7 +347,8 @@ fn cut_link_stops_the_motors_and_the_course_resumes_when_it_returns() {
     let robot = d.start_robot(&[]);
     let watch = d.watch_alive();
     let laptop = d.launch(Host::Laptop, &[]);
-    let is_moving = |r: &[MotorRecord]| duty_states(r).last().is_some_and(|(_, d)| d.iter().any(|x| *x != 0));
+    let is_moving =
+        |r: &[MotorRecord]| duty_states(r).last().is_some_and(|(_, d)| d.iter().any(|x| *x != 0));
     let (moving, _) = d.emulator.wait_for(Duration::from_secs(60), is_moving);
     assert!(moving, "the robot never moved:\n{}", d.procs[laptop].log());
 
@@ -352,9 +374,11 @@ fn cut_link_stops_the_motors_and_the_course_resumes_when_it_returns() {
     });
     assert!(alive && d.procs[robot].is_running(), "the bridge stopped:\n{}", d.procs[robot].log());
     // The router gives the laptop up once the link's lease expires...
-    omni_tests::eventually("the router to drop the laptop's controller", Duration::from_secs(20), || {
-        d.procs[watch].probe_lines().iter().any(|l| l == "gone omni/robot/alive/controller")
-    });
+    omni_tests::eventually(
+        "the router to drop the laptop's controller",
+        Duration::from_secs(20),
+        || d.procs[watch].probe_lines().iter().any(|l| l == "gone omni/robot/alive/controller"),
+    );
     let restored = Instant::now();
     d.hosts.restore_link();
     // ...and the laptop comes back by itself, and the course goes on to its end.
@@ -387,10 +411,21 @@ fn strangers_and_planners_cannot_move_the_robot(test: &str, tls: bool) {
     let wrong = d.etc.credentials("wrong", "operator", "not-the-password");
     let users = d.etc.users();
     // A control: with the right password the same client gets in.
-    let ok = laptop_opens(&d.hosts, "viewer", &laptop, &endpoint, Some("viewer"), Some(&users), 15_000);
+    let ok =
+        laptop_opens(&d.hosts, "viewer", &laptop, &endpoint, Some("viewer"), Some(&users), 15_000);
     assert!(ok, "the viewer could not reach the robot's router");
     assert!(!laptop_opens(&d.hosts, "wrong", &laptop, &endpoint, None, Some(&wrong), 1500));
     assert!(!laptop_opens(&d.hosts, "anonymous", &laptop, &endpoint, None, None, 1500));
+
+    // Watching from the laptop: a viewer receives the bridge's wheel states.
+    let echo = d.laptop_tool("viewer", &["echo", "wheels", "-n", "3"]);
+    assert!(echo.0.success(), "omni echo as viewer: {}\n{}", echo.0, echo.1);
+    assert_eq!(
+        echo.1.lines().filter(|l| l.contains("omni/robot/state/wheels")).count(),
+        3,
+        "{}",
+        echo.1
+    );
 
     let status = d.drive("planner", &["--vx", "0.2", "--duration", "1", "--wait", "10"]);
     assert!(status.success(), "omni drive as planner: {status}");
@@ -424,6 +459,117 @@ fn strangers_and_planners_cannot_move_the_robot_over_mutual_tls() {
     );
 }
 
+// ---------------------------------------------------------------------------------------------
+// Latency: pose -> twist -> serial write, across the link.
+
+/// CLOCK_MONOTONIC, nanoseconds: the clock `Instant` reads on Linux, shared by every process
+/// and namespace of the machine, so times taken in the laptop's probe and at the emulator in
+/// this process compare directly.
+fn mono_ns() -> i128 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec we own.
+    unsafe {
+        libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts);
+    }
+    i128::from(ts.tv_sec) * 1_000_000_000 + i128::from(ts.tv_nsec)
+}
+
+/// For each pose (its publish time), the time until the first motor frame that differs from
+/// what the motors ran when it was published, if one came before the next pose.
+fn pose_to_frame_latencies(poses: &[i128], records: &[MotorRecord]) -> (Vec<f64>, usize) {
+    let (now_i, now_m) = (Instant::now(), mono_ns());
+    let at_ns = |at: Instant| now_m - now_i.saturating_duration_since(at).as_nanos() as i128;
+    let frames: Vec<(i128, u8, i16)> =
+        records.iter().map(|r| (at_ns(r.at), r.port, r.duty)).collect();
+    let mut latencies = Vec::new();
+    let mut unmatched = 0;
+    for (i, &t) in poses.iter().enumerate() {
+        let next = poses.get(i + 1).copied().unwrap_or(i128::MAX);
+        let mut running = std::collections::BTreeMap::new();
+        for &(_, port, duty) in frames.iter().take_while(|(at, _, _)| *at <= t) {
+            running.insert(port, duty);
+        }
+        let changed = frames
+            .iter()
+            .skip_while(|(at, _, _)| *at <= t)
+            .take_while(|(at, _, _)| *at < next)
+            .find(|(_, port, duty)| running.get(port) != Some(duty));
+        match changed {
+            Some((at, _, _)) => latencies.push((at - t) as f64 / 1e6),
+            None => unmatched += 1,
+        }
+    }
+    (latencies, unmatched)
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+/// The laptop publishes poses (in place of the estimator) at 50 Hz to its controller; the robot's
+/// bridge writes the resulting wheel duties to the emulated MegaPi (no baud-rate emulation: the
+/// time is that of the bridge's write reaching the pty). Plain TCP, then mutual TLS.
+#[test]
+#[ignore = "a benchmark: cargo test -p omni-tests --test two_hosts -- --ignored latency --nocapture"]
+fn latency_pose_to_serial_write_across_the_link() {
+    let test = "latency_pose_to_serial_write_across_the_link";
+    for tls in [false, true] {
+        let Some(mut d) = Deployment::new(test, tls) else { return };
+        d.start_robot(&[]);
+        let zenoh = d.laptop_config().display().to_string();
+        let users = d.etc.users().display().to_string();
+        let endpoint = d.endpoint();
+        let controller = d.hosts.omni(
+            Host::Laptop,
+            "controller",
+            &[
+                "controller",
+                "--robot",
+                "robot",
+                "--zenoh",
+                &zenoh,
+                "--connect",
+                &endpoint,
+                "--user",
+                "controller",
+                "--credentials",
+                &users,
+            ],
+            &[],
+        );
+        d.procs.push(controller);
+        let count = 1000;
+        let job = job(serde_json::json!({
+            "job": "latency", "zenoh": zenoh, "connect": endpoint, "user": "estimator",
+            "credentials": users, "count": count, "warmup": 50, "period_ms": 20,
+        }));
+        let mut probe = d.hosts.probe(Host::Laptop, "latency", &job);
+        let status = probe.wait_exit(Duration::from_secs(120));
+        assert!(status.is_some_and(|s| s.success()), "the latency probe failed:\n{}", probe.log());
+        let poses: Vec<i128> = probe
+            .probe_lines()
+            .iter()
+            .filter_map(|l| l.strip_prefix("pose "))
+            .filter_map(|l| l.split_whitespace().nth(1)?.parse().ok())
+            .collect();
+        assert_eq!(poses.len(), count, "the probe did not report every pose");
+        let (mut ms, unmatched) = pose_to_frame_latencies(&poses, &d.emulator.records());
+        assert!(!ms.is_empty(), "no pose changed a motor frame");
+        ms.sort_by(f64::total_cmp);
+        eprintln!(
+            "LATENCY {} pose -> twist -> serial write across the link: n={} (unmatched {unmatched}) \
+             p50={:.3} ms p90={:.3} ms p99={:.3} ms max={:.3} ms",
+            if tls { "mutual TLS" } else { "plain TCP " },
+            ms.len(),
+            percentile(&ms, 0.5),
+            percentile(&ms, 0.9),
+            percentile(&ms, 0.99),
+            ms[ms.len() - 1],
+        );
+    }
+}
+
 /// Not a test: the two-host tests run this test executable inside a namespace with
 /// `OMNI_PROBE` set to a JSON job, to do what `omni` has no command for. It prints its
 /// findings as `PROBE ...` lines. Without `OMNI_PROBE` it does nothing.
@@ -440,6 +586,7 @@ fn probe() {
     match job["job"].as_str() {
         Some("open") => rt.block_on(probe_open(&job)),
         Some("watch_alive") => rt.block_on(probe_watch_alive(&job)),
+        Some("latency") => rt.block_on(probe_latency(&job)),
         other => panic!("unknown probe job {other:?}"),
     }
 }
@@ -490,4 +637,51 @@ async fn probe_watch_alive(job: &serde_json::Value) {
         .expect("liveliness subscriber");
     println!("PROBE watching");
     std::future::pending::<()>().await;
+}
+
+/// `latency`: waits for the controller, gives it a far goal, then publishes `count` poses
+/// (after `warmup` unreported ones) every `period_ms`, heading alternately +-0.3 rad so that
+/// each one changes the twist; prints `pose I MONO_NS` just before each put.
+async fn probe_latency(job: &serde_json::Value) {
+    use omni_protocol::{Goal, Header, Pose2, PoseEstimate, Tolerance, Twist2};
+    let args = omni_runtime::CommonArgs {
+        robot: omni_protocol::RobotName::new("robot").expect("robot name"),
+        zenoh: zenoh_args(job),
+    };
+    let node = omni_runtime::Node::start("latency-probe", &args).await.expect("probe node");
+    node.wait_for(&["controller", "motor-bridge"], Duration::from_secs(60))
+        .await
+        .expect("the controller and the bridge come alive");
+    let goals = node.publisher::<Goal>().await.expect("goal publisher");
+    let poses = node.publisher::<PoseEstimate>().await.expect("pose publisher");
+    let count = job["count"].as_u64().unwrap_or(500);
+    let warmup = job["warmup"].as_u64().unwrap_or(50);
+    let period = Duration::from_millis(job["period_ms"].as_u64().unwrap_or(20));
+    let goal = Goal {
+        header: Header::default(),
+        id: 1,
+        pose: Pose2::new(10.0, 0.0, 0.0),
+        tolerance: Tolerance { xy_m: 0.01, theta_rad: 0.01 },
+        last: true,
+    };
+    let mut tick = tokio::time::interval(period);
+    for i in 0..warmup + count {
+        if i % 25 == 0 {
+            goals.put(goal).await.expect("put goal");
+        }
+        tick.tick().await;
+        let theta = if i % 2 == 0 { 0.3 } else { -0.3 };
+        let pose = PoseEstimate {
+            header: Header::default(),
+            pose: Pose2::new(0.0, 0.0, theta),
+            twist: Twist2::ZERO,
+        };
+        let t = mono_ns();
+        poses.put(pose).await.expect("put pose");
+        if i >= warmup {
+            println!("PROBE pose {} {t}", i - warmup);
+        }
+    }
+    println!("PROBE done");
+    node.close("done").await;
 }

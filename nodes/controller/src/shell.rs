@@ -1,8 +1,8 @@
 //! The controller's Zenoh shell.
 //!
 //! It steps the core on every new pose (so a pose reaches the wheels in well under a
-//! millisecond) and at least once per `dt_s` without one (so a stale pose is noticed and the
-//! twist goes to zero), and on every e-stop change. Each step publishes the twist and the
+//! millisecond), on every goal and e-stop message, and at least once per `dt_s` without one
+//! while driving (so a stale pose is noticed and the twist goes to zero). Each step publishes the twist and the
 //! status. On shutdown it publishes one zero twist.
 
 use std::time::Duration;
@@ -14,6 +14,11 @@ use tokio::time::Instant;
 use tracing::info;
 
 use crate::{Controller, ControllerParams};
+
+/// How often a controller whose output is zero steps without a new pose or goal: faster than
+/// any sane `command_timeout_s` (default 0.3 s) and than a pose timeout needs (a stale pose
+/// only ever makes the output zero, which it already is).
+const IDLE_PERIOD: Duration = Duration::from_millis(200);
 
 pub async fn run(node: &Node, params: ControllerParams) -> Result<()> {
     let mut controller = Controller::new(params);
@@ -31,16 +36,15 @@ pub async fn run(node: &Node, params: ControllerParams) -> Result<()> {
     loop {
         tokio::select! {
             _ = &mut shutdown => break,
-            Some(goal) = goals.changed() => {
-                controller.on_goal(&goal.msg);
-                continue;
-            }
+            Some(goal) = goals.changed() => controller.on_goal(&goal.msg),
             Some(pose) = poses.changed() => controller.on_pose(&pose.msg, clock.at_s(pose.received)),
             Some(estop) = estops.recv() => controller.on_estop(estop.msg.engaged),
             () = tokio::time::sleep_until(next_tick) => {}
         }
         let out = controller.step(clock.now_s());
-        next_tick = Instant::now() + period;
+        // Holding still, there is no hurry: a slower keepalive still beats the bridge's
+        // deadman, and a new pose or goal steps at once anyway.
+        next_tick = Instant::now() + if out.twist.is_zero() { IDLE_PERIOD.max(period) } else { period };
         twists.put(TwistCmd { header: Header::default(), twist: out.twist }).await?;
         statuses.put(out.status).await?;
         if out.status.hold != last_hold {

@@ -126,6 +126,11 @@ impl SafetyGate {
         self.current
     }
 
+    /// Whether [`SafetyGate::output`] at `now_s` would be all zero, without changing anything.
+    pub fn stopped_at(&self, now_s: f64) -> bool {
+        self.current.duty == [0; 4] || self.deadline_s().is_some_and(|d| now_s > d)
+    }
+
     /// When the deadman will fire if no command arrives, for a shell that sleeps until then.
     pub fn deadline_s(&self) -> Option<f64> {
         match self.state {
@@ -195,6 +200,7 @@ mod tests {
         g.on_twist(Twist2::new(0.2, 0.0, 0.0), 1.0).unwrap();
         assert_ne!(g.output(1.29).duty, [0; 4]);
         assert_eq!(g.deadline_s(), Some(1.3));
+        assert!(!g.stopped_at(1.29) && g.stopped_at(1.31));
         assert_eq!(g.output(1.31), DriveOutput::STOP);
         assert_eq!(g.state(), GateState::Deadman);
         g.on_twist(Twist2::new(0.2, 0.0, 0.0), 2.0).unwrap();

@@ -373,11 +373,7 @@ impl BridgeCore {
                     || self.fresh
                     || self.version_pending
                     || self.written.as_ref() != Some(&self.target);
-                let due = if pending {
-                    now_s
-                } else {
-                    self.keepalive_due_s()
-                };
+                let due = if pending { now_s } else { self.keepalive_due_s() };
                 wake = wake.min(due.max(self.pacer.ready_at_s(self.config.max_queued_s)));
             }
         }

@@ -8,17 +8,16 @@
 //! Dropping the [`Emulator`] closes the master side: for the bridge, the USB cable was pulled.
 
 use std::collections::BTreeMap;
-use std::io::{self, Write};
 use std::ffi::CStr;
 use std::fs::File;
+use std::io::{self, Write};
 use std::os::fd::{AsRawFd, FromRawFd};
 use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
-
 
 use crate::wire::{self, FirmwareParser, HostCommand, Value};
 
@@ -78,6 +77,8 @@ struct Shared {
     changed: Condvar,
     openings: AtomicU64,
     open: AtomicBool,
+    /// 0: no link emulation.
+    link_baud: AtomicU32,
     bytes: AtomicU64,
     stop: AtomicBool,
 }
@@ -191,6 +192,11 @@ impl Emulator {
                 .map(|(s, _)| s)
                 .unwrap_or_else(|p| p.into_inner().0);
         }
+    }
+
+    /// Starts or stops reading at a baud rate (see [`EmulatorConfig::link_baud`]).
+    pub fn set_link_baud(&self, baud: Option<u32>) {
+        self.shared.link_baud.store(baud.unwrap_or(0), Ordering::Relaxed);
     }
 
     /// Whether someone has the port open now.
@@ -353,16 +359,17 @@ fn serve(
     mut listener: Option<MotorListener>,
 ) {
     let fd = master.as_raw_fd();
-    let byte_time = config.link_baud.map(|b| Duration::from_secs_f64(wire::link_time_s(1, b)));
+    shared.link_baud.store(config.link_baud.unwrap_or(0), Ordering::Relaxed);
     let mut parser = FirmwareParser::new();
     let mut open = false;
-    // With link emulation, one frame at a time keeps arrival times accurate.
-    let mut buf = [0u8; wire::MOTOR_FRAME_LEN];
+    let mut buf = [0u8; 256];
     let mut line_free_at = Instant::now();
     // Bytes found waiting are taken to have followed the previous ones back to back, unless
     // that would date them more than this before they were read (the thread was descheduled).
     let line_lag = Duration::from_millis(20);
     while !shared.stop.load(Ordering::Relaxed) {
+        let baud = shared.link_baud.load(Ordering::Relaxed);
+        let byte_time = (baud > 0).then(|| Duration::from_secs_f64(wire::link_time_s(1, baud)));
         // Bytes already waiting followed the previous ones back to back on the line; bytes
         // that had to be waited for arrived when the wait ended.
         let waiting = open && bytes_to_read(fd) > 0;
@@ -386,13 +393,18 @@ fn serve(
             }
             Ready::Nothing => {}
             Ready::Data => {
-                let n = read_master(fd, &mut buf);
+                // With link emulation, one frame at a time keeps arrival times accurate.
+                let chunk = if byte_time.is_some() { wire::MOTOR_FRAME_LEN } else { buf.len() };
+                let n = read_master(fd, &mut buf[..chunk]);
                 if n == 0 {
                     continue;
                 }
                 let read_at = Instant::now();
                 shared.bytes.fetch_add(n as u64, Ordering::Relaxed);
-                let mut at = if waiting { line_free_at.max(read_at - line_lag) } else { read_at };
+                let mut at = match byte_time {
+                    Some(_) if waiting => line_free_at.max(read_at - line_lag),
+                    _ => read_at,
+                };
                 for &c in &buf[..n] {
                     if let Some(t) = byte_time {
                         at += t;
@@ -522,14 +534,16 @@ mod tests {
     fn records_frames_acks_and_banners() {
         let emu = Emulator::start(EmulatorConfig::default()).unwrap();
         let mut port = open(emu.path());
-        assert_eq!(read_events(&mut port, 1), vec![BoardEvent::Banner(FirmwareVersion::new(
-            "0e.01.018"
-        ))]);
+        assert_eq!(
+            read_events(&mut port, 1),
+            vec![BoardEvent::Banner(FirmwareVersion::new("0e.01.018"))]
+        );
         port.write_all(&wire::motor_update(&[(11, -50), (2, 50), (3, 300), (10, 0)])).unwrap();
         port.write_all(&wire::version_request(4)).unwrap();
         let (ok, records) = emu.wait_for(TIMEOUT, |r| r.len() == 4);
         assert!(ok);
-        let got: Vec<(u8, i16, u64)> = records.iter().map(|r| (r.port, r.duty, r.opening)).collect();
+        let got: Vec<(u8, i16, u64)> =
+            records.iter().map(|r| (r.port, r.duty, r.opening)).collect();
         assert_eq!(got, vec![(11, -50, 1), (2, 50, 1), (3, 300, 1), (10, 0, 1)]);
         assert_eq!(emu.duties().get(&3), Some(&255), "the firmware clamps");
         let events = read_events(&mut port, 5);

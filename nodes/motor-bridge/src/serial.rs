@@ -184,7 +184,8 @@ impl SerialBridge {
             }
         }
         self.shared.wake.notify_all();
-        let timer = self.timer.lock().map(|mut t| t.take()).unwrap_or_else(|p| p.into_inner().take());
+        let timer =
+            self.timer.lock().map(|mut t| t.take()).unwrap_or_else(|p| p.into_inner().take());
         if let Some(t) = timer {
             let _ = t.join();
         }
@@ -233,7 +234,10 @@ fn service(shared: &Arc<Shared>, inner: &mut Inner) {
             match open.port.write_all(&update.bytes) {
                 Ok(()) => {
                     shared.stats.updates_written.fetch_add(1, Ordering::Relaxed);
-                    shared.stats.bytes_written.fetch_add(update.bytes.len() as u64, Ordering::Relaxed);
+                    shared
+                        .stats
+                        .bytes_written
+                        .fetch_add(update.bytes.len() as u64, Ordering::Relaxed);
                     (shared.publish)(update.report);
                 }
                 Err(e) => {

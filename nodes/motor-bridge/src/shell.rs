@@ -122,7 +122,10 @@ pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
                     Err(e) => {
                         bridge.bad_command(received);
                         if let Some(n) = bad.check() {
-                            warn!(suppressed = n, "undecodable sample on {key}, motors zeroed: {e}");
+                            warn!(
+                                suppressed = n,
+                                "undecodable sample on {key}, motors zeroed: {e}"
+                            );
                         }
                     }
                 }

@@ -466,10 +466,8 @@ mod tests {
     #[test]
     fn four_frames_in_one_buffer() {
         let update = motor_update(&[(11, -50), (2, 50), (3, -7), (10, 200)]);
-        let expected = hex(
-            "ff 55 06 00 02 0a 0b ce ff  ff 55 06 00 02 0a 02 32 00 \
-             ff 55 06 00 02 0a 03 f9 ff  ff 55 06 00 02 0a 0a c8 00",
-        );
+        let expected = hex("ff 55 06 00 02 0a 0b ce ff  ff 55 06 00 02 0a 02 32 00 \
+             ff 55 06 00 02 0a 03 f9 ff  ff 55 06 00 02 0a 0a c8 00");
         assert_eq!(update.to_vec(), expected);
         assert_eq!(UPDATE_LEN, 36);
         assert!((link_time_s(UPDATE_LEN, DEFAULT_BAUD) - 0.003125).abs() < 1e-12);
@@ -615,10 +613,10 @@ mod tests {
             // frame after that is obeyed: why the bridge writes its last zeros twice.
             (
                 [&motor_frame(2, 9)[..5], &motor_frame(3, 0), &motor_frame(10, 0)].concat(),
-                vec![HostCommand::Other { action: 2, device: 0xff }, HostCommand::Motor {
-                    port: 10,
-                    duty: 0,
-                }],
+                vec![
+                    HostCommand::Other { action: 2, device: 0xff },
+                    HostCommand::Motor { port: 10, duty: 0 },
+                ],
             ),
             // A zero length runs to the end of the firmware's buffer; the next frame is obeyed.
             (

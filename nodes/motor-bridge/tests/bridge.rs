@@ -3,7 +3,7 @@
 //! router port, robot name and pty link path, and kills its children on every path.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -28,9 +28,12 @@ fn link_path(name: &str) -> PathBuf {
     dir.join(format!("megapi-{}-{}-{name}", std::process::id(), N.fetch_add(1, Ordering::Relaxed)))
 }
 
-fn emulator(link: &PathBuf) -> Emulator {
-    Emulator::start(EmulatorConfig { link_path: Some(link.clone()), ..EmulatorConfig::default() })
-        .unwrap()
+fn emulator(link: &Path) -> Emulator {
+    Emulator::start(EmulatorConfig {
+        link_path: Some(link.to_path_buf()),
+        ..EmulatorConfig::default()
+    })
+    .unwrap()
 }
 
 /// Port -> duty of the last frame of each port from `records[from..]`.
@@ -209,7 +212,11 @@ fn frames_on_the_wire_are_what_the_seed_sends() {
             n >= 4 && duties_after(r, n - 4) == expected
         });
         let n = records.len();
-        assert!(ok, "twist ({vx}, {vy}, {wz}): got {:?}, seed {expected:?}", duties_after(&records, n.saturating_sub(4)));
+        assert!(
+            ok,
+            "twist ({vx}, {vy}, {wz}): got {:?}, seed {expected:?}",
+            duties_after(&records, n.saturating_sub(4))
+        );
     }
 }
 
@@ -247,7 +254,9 @@ fn deadman_zeroes_the_wire_after_the_twist_publisher_is_killed() {
         .unwrap();
     let after_last_command = zeroed_at.duration_since(records[last_nonzero].at).as_secs_f64();
     let after_kill = zeroed_at.saturating_duration_since(killed_at).as_secs_f64();
-    eprintln!("deadman: zeros {after_last_command:.4} s after the last command frame, {after_kill:.4} s after kill -9");
+    eprintln!(
+        "deadman: zeros {after_last_command:.4} s after the last command frame, {after_kill:.4} s after kill -9"
+    );
     assert!(
         after_last_command <= timeout_s + 0.020,
         "zeros {after_last_command:.4} s after the last command: more than command_timeout + 20 ms"
@@ -267,7 +276,8 @@ fn estop_latches_until_released() {
     // Twists keep coming (every 20 ms): they are ignored while latched.
     let zeroed = records.len();
     let sent = rig.zenoh.twists_sent.load(Ordering::Relaxed);
-    let (moved, records) = rig.emu().wait_for(Duration::from_millis(600), |r| any_nonzero(r, zeroed));
+    let (moved, records) =
+        rig.emu().wait_for(Duration::from_millis(600), |r| any_nonzero(r, zeroed));
     assert!(!moved, "a twist moved a motor through a latched e-stop");
     assert!(rig.zenoh.twists_sent.load(Ordering::Relaxed) >= sent + 20, "twists kept coming");
     assert!(records.len() > zeroed, "the keepalive repeats the zeros");

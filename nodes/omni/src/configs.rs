@@ -27,9 +27,20 @@ pub fn load_or<T: DeserializeOwned + Validate>(
     path: Option<&Path>,
     default: (&str, &str),
 ) -> Result<T, ConfigError> {
+    load_with_origin(path, default).map(|(t, _)| t)
+}
+
+/// [`load_or`], also saying where the config came from (a path, or `<built-in ...>`).
+pub fn load_with_origin<T: DeserializeOwned + Validate>(
+    path: Option<&Path>,
+    default: (&str, &str),
+) -> Result<(T, String), ConfigError> {
     match path {
-        Some(p) => config::load(p),
-        None => config::parse(&format!("<built-in {}>", default.0), default.1),
+        Some(p) => Ok((config::load(p)?, p.display().to_string())),
+        None => {
+            let origin = format!("<built-in {}>", default.0);
+            Ok((config::parse(&origin, default.1)?, origin))
+        }
     }
 }
 

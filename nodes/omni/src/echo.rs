@@ -97,7 +97,12 @@ mod tests {
     use super::*;
 
     fn sample(encoding: &str, payload: Vec<u8>) -> RawSample {
-        RawSample { key: "omni/r/state/pose".into(), encoding: encoding.into(), payload, received_ns: 11 }
+        RawSample {
+            key: "omni/r/state/pose".into(),
+            encoding: encoding.into(),
+            payload,
+            received_ns: 11,
+        }
     }
 
     #[test]

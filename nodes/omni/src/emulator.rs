@@ -39,8 +39,11 @@ pub struct Args {
     pub print_frames: bool,
     /// Drive the simulator's plant with the received duties and publish `sim/truth` (needs
     /// Zenoh: the usual --robot/--connect options).
-    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "")]
-    pub plant: Option<PathBuf>,
+    #[arg(long)]
+    pub plant: bool,
+    /// The plant for --plant (default: the built-in configs/plants/ideal.toml); implies --plant.
+    #[arg(long, value_name = "FILE")]
+    pub plant_config: Option<PathBuf>,
     /// The robot (wiring: which port is which wheel; nominal calibration), for --plant.
     #[arg(long, value_name = "FILE")]
     pub robot_config: Option<PathBuf>,
@@ -84,17 +87,17 @@ impl PlantDrive {
 pub fn run(args: Args) -> Result<()> {
     omni_runtime::logging::init();
     if !(args.truth_rate_hz.is_finite() && (1.0..=1000.0).contains(&args.truth_rate_hz)) {
-        return Err(BadInput(format!("--truth-rate-hz {}: must be 1..=1000", args.truth_rate_hz)).into());
+        return Err(
+            BadInput(format!("--truth-rate-hz {}: must be 1..=1000", args.truth_rate_hz)).into()
+        );
     }
-    let plant = match &args.plant {
-        Some(path) => {
-            let robot = configs::robot(args.robot_config.as_deref())?;
-            let plant_path = (!path.as_os_str().is_empty()).then_some(path.as_path());
-            let plant_config = configs::plant(plant_path)?;
-            let initial = configs::parse_pose(&args.initial_pose)?;
-            Some(Arc::new(Mutex::new(plant_drive(&robot, &plant_config, initial))))
-        }
-        None => None,
+    let plant = if args.plant || args.plant_config.is_some() {
+        let robot = configs::robot(args.robot_config.as_deref())?;
+        let plant_config = configs::plant(args.plant_config.as_deref())?;
+        let initial = configs::parse_pose(&args.initial_pose)?;
+        Some(Arc::new(Mutex::new(plant_drive(&robot, &plant_config, initial))))
+    } else {
+        None
     };
     let start = Instant::now();
     let print = args.print_frames;
@@ -193,7 +196,8 @@ mod tests {
     #[test]
     fn wire_duties_reach_the_right_wheels_with_their_signs() {
         let robot = RobotConfig::seed();
-        let mut drive = plant_drive(&robot, &omni_simulator::PlantConfig::default(), Pose2::default());
+        let mut drive =
+            plant_drive(&robot, &omni_simulator::PlantConfig::default(), Pose2::default());
         let t0 = drive.at;
         // The seed's forward twist on the wire: left wheels negative.
         for (port, duty) in [(3u8, -46i16), (2, 46), (11, -46), (10, 46)] {

@@ -64,7 +64,8 @@ impl RateWindow {
         if n < 2 {
             return None;
         }
-        let intervals = self.arrivals_s.iter().zip(self.arrivals_s.iter().skip(1)).map(|(a, b)| b - a);
+        let intervals =
+            self.arrivals_s.iter().zip(self.arrivals_s.iter().skip(1)).map(|(a, b)| b - a);
         let (mut sum, mut sum_sq, mut min, mut max) = (0.0, 0.0, f64::INFINITY, 0.0f64);
         for dt in intervals {
             sum += dt;
@@ -108,7 +109,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(d) = args.duration
         && !(d.is_finite() && d > 0.0)
     {
-        return Err(crate::BadInput(format!("--duration {d}: must be a positive number of seconds")).into());
+        return Err(crate::BadInput(format!(
+            "--duration {d}: must be a positive number of seconds"
+        ))
+        .into());
     }
     omni_runtime::block_on(hz(args, key))?
 }

@@ -67,7 +67,8 @@ pub fn summarize(rec: &Recording) -> Summary {
             }
         });
         c.messages += 1;
-        c.undecodable += u64::from(m.decoded.is_err() && c.message_encoding == mcap_io::JSON_ENCODING);
+        c.undecodable +=
+            u64::from(m.decoded.is_err() && c.message_encoding == mcap_io::JSON_ENCODING);
         c.first_ns = c.first_ns.min(m.log_time_ns);
         c.last_ns = c.last_ns.max(m.log_time_ns);
     }
@@ -88,7 +89,8 @@ pub fn format_summary(file: &str, size_bytes: u64, s: &Summary) -> String {
     out.push_str(&format!("file:      {file} ({size_bytes} bytes)\n"));
     match &s.truncated {
         None => out.push_str("state:     complete\n"),
-        Some(why) => out.push_str(&format!("state:     cut short, read up to the last whole chunk ({why})\n")),
+        Some(why) => out
+            .push_str(&format!("state:     cut short, read up to the last whole chunk ({why})\n")),
     }
     out.push_str(&format!("messages:  {}\n", s.messages));
     out.push_str(&format!(
@@ -104,10 +106,17 @@ pub fn format_summary(file: &str, size_bytes: u64, s: &Summary) -> String {
     let kw = s.channels.iter().map(|c| c.key.len()).max().unwrap_or(3).max(3);
     let tw = s.channels.iter().map(|c| c.type_name.len()).max().unwrap_or(4).max(4);
     let ew = s.channels.iter().map(|c| c.message_encoding.len()).max().unwrap_or(8).max(8);
-    out.push_str(&format!("\n{:kw$}  {:tw$}  {:ew$}  {:>9}  {:>9}\n", "KEY", "TYPE", "ENCODING", "MESSAGES", "RATE (Hz)"));
+    out.push_str(&format!(
+        "\n{:kw$}  {:tw$}  {:ew$}  {:>9}  {:>9}\n",
+        "KEY", "TYPE", "ENCODING", "MESSAGES", "RATE (Hz)"
+    ));
     for c in &s.channels {
         let rate = c.rate_hz().map_or_else(|| "-".into(), |r| format!("{r:.2}"));
-        let bad = if c.undecodable > 0 { format!("  ({} undecodable)", c.undecodable) } else { String::new() };
+        let bad = if c.undecodable > 0 {
+            format!("  ({} undecodable)", c.undecodable)
+        } else {
+            String::new()
+        };
         out.push_str(&format!(
             "{:kw$}  {:tw$}  {:ew$}  {:>9}  {rate:>9}{bad}\n",
             c.key, c.type_name, c.message_encoding, c.messages
@@ -138,7 +147,13 @@ mod tests {
         let mut w = McapWriter::new(Cursor::new(Vec::new())).unwrap();
         for i in 0..11u64 {
             let m = TwistCmd { header: Header::new(i, i), twist: Twist2::ZERO };
-            w.write_sample("omni/a/cmd/twist", TwistCmd::ENCODING, &omni_protocol::encode(&m), i * 100_000_000).unwrap();
+            w.write_sample(
+                "omni/a/cmd/twist",
+                TwistCmd::ENCODING,
+                &omni_protocol::encode(&m),
+                i * 100_000_000,
+            )
+            .unwrap();
         }
         w.write_sample("omni/a/x", "text/plain", b"x", 2_000_000_000).unwrap();
         let rec = mcap_io::read_bytes(&w.finish().unwrap().into_inner()).unwrap();
@@ -151,6 +166,9 @@ mod tests {
         assert!((twist.rate_hz().unwrap() - 10.0).abs() < 1e-9);
         assert_eq!(s.channels[1].type_name, "text/plain");
         let text = format_summary("f.mcap", 123, &s);
-        assert!(text.contains("complete") && text.contains("omni.TwistCmd") && text.contains("10.00"), "{text}");
+        assert!(
+            text.contains("complete") && text.contains("omni.TwistCmd") && text.contains("10.00"),
+            "{text}"
+        );
     }
 }

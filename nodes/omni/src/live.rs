@@ -43,8 +43,9 @@ pub fn resolve_key(arg: &str, robot: &RobotName) -> Result<String, BadInput> {
             short.join(", ")
         )));
     };
-    zenoh::key_expr::KeyExpr::try_from(expr.clone())
-        .map_err(|e| BadInput(format!("{arg:?} -> {expr:?} is not a valid Zenoh key expression: {e}")))?;
+    zenoh::key_expr::KeyExpr::try_from(expr.clone()).map_err(|e| {
+        BadInput(format!("{arg:?} -> {expr:?} is not a valid Zenoh key expression: {e}"))
+    })?;
     Ok(expr)
 }
 
@@ -105,11 +106,8 @@ pub fn human(msg: &AnyMessage) -> String {
         format!("vx={:.4} vy={:.4} wz={:.4}", t.vx, t.vy, t.wz)
     }
     fn per_wheel<T: std::fmt::Display>(v: &[T; 4], f: impl Fn(&T) -> String) -> String {
-        let parts: Vec<String> = omni_protocol::Wheel::ALL
-            .iter()
-            .zip(v)
-            .map(|(w, x)| format!("{w} {}", f(x)))
-            .collect();
+        let parts: Vec<String> =
+            omni_protocol::Wheel::ALL.iter().zip(v).map(|(w, x)| format!("{w} {}", f(x))).collect();
         format!("[{}]", parts.join(", "))
     }
     let seq = msg.header().seq;

@@ -22,8 +22,8 @@ use std::io::{BufWriter, Seek, Write};
 use std::path::Path;
 
 use anyhow::Context as _;
-use omni_protocol::codec::{DecodeError, Message, parse_encoding};
 use omni_protocol::codec::AnyMessage;
+use omni_protocol::codec::{DecodeError, Message, parse_encoding};
 use omni_protocol::with_message_type;
 use thiserror::Error;
 
@@ -185,7 +185,11 @@ impl<W: Write + Seek> McapWriter<W> {
         Ok(id)
     }
 
-    fn channel_id(&mut self, ck: ChannelKey, type_name: Option<&'static str>) -> anyhow::Result<u16> {
+    fn channel_id(
+        &mut self,
+        ck: ChannelKey,
+        type_name: Option<&'static str>,
+    ) -> anyhow::Result<u16> {
         if let Some(&id) = self.channels.get(&ck) {
             return Ok(id);
         }
@@ -193,7 +197,8 @@ impl<W: Write + Seek> McapWriter<W> {
             Some(name) if ck.json => self.schema_id(name)?,
             _ => 0,
         };
-        let metadata = BTreeMap::from([(META_ZENOH_ENCODING.to_owned(), ck.zenoh_encoding.clone())]);
+        let metadata =
+            BTreeMap::from([(META_ZENOH_ENCODING.to_owned(), ck.zenoh_encoding.clone())]);
         let encoding = if ck.json { JSON_ENCODING } else { RAW_ENCODING };
         let id = self.writer.add_channel(schema_id, &ck.key, encoding, &metadata)?;
         self.channels.insert(ck, id);
@@ -246,7 +251,11 @@ impl<W: Write + Seek> McapWriter<W> {
         receive_ns: u64,
     ) -> anyhow::Result<()> {
         let type_name = msg.type_name();
-        let ck = ChannelKey { key: key.to_owned(), zenoh_encoding: zenoh_encoding.to_owned(), json: true };
+        let ck = ChannelKey {
+            key: key.to_owned(),
+            zenoh_encoding: zenoh_encoding.to_owned(),
+            json: true,
+        };
         let channel_id = self.channel_id(ck, Some(type_name))?;
         let data = serde_json::to_vec(msg)?;
         let header = msg.header();
@@ -340,11 +349,9 @@ pub fn read_bytes(bytes: &[u8]) -> Result<Recording, String> {
     if !bytes.starts_with(mcap::MAGIC) {
         return Err("not an MCAP file (no MCAP magic at the start)".into());
     }
-    let stream = mcap::MessageStream::new_with_options(
-        bytes,
-        mcap::read::Options::IgnoreEndMagic.into(),
-    )
-    .map_err(|e| format!("not an MCAP file: {e}"))?;
+    let stream =
+        mcap::MessageStream::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
+            .map_err(|e| format!("not an MCAP file: {e}"))?;
     let mut rec = Recording::default();
     let mut decoders: HashMap<u16, Decoder> = HashMap::new();
     for item in stream {
@@ -382,7 +389,9 @@ pub fn read_bytes(bytes: &[u8]) -> Result<Recording, String> {
     }
     // A file cut exactly between two chunks reads cleanly to its end: only the missing footer
     // and end magic tell.
-    if rec.truncated.is_none() && (bytes.len() < 2 * mcap::MAGIC.len() || !bytes.ends_with(mcap::MAGIC)) {
+    if rec.truncated.is_none()
+        && (bytes.len() < 2 * mcap::MAGIC.len() || !bytes.ends_with(mcap::MAGIC))
+    {
         rec.truncated = Some("no footer: the recorder did not finish the file".into());
     }
     Ok(rec)
@@ -410,7 +419,10 @@ impl Decoder {
             _ => match &c.zenoh_encoding {
                 Some(enc) if parse_encoding(enc).is_some() => Decoder::Wire(enc.clone()),
                 Some(enc) => Decoder::None(format!("not an omni encoding: {enc:?}")),
-                None => Decoder::None(format!("{} channel without a Zenoh encoding", c.message_encoding)),
+                None => Decoder::None(format!(
+                    "{} channel without a Zenoh encoding",
+                    c.message_encoding
+                )),
             },
         }
     }
@@ -462,8 +474,12 @@ mod tests {
         let msgs: Vec<AnyMessage> = vec![
             pose(3).into(),
             TwistCmd { header: Header::new(1, 2), twist: Twist2::new(0.1, 0.2, 0.3) }.into(),
-            WheelState { header: Header::new(u64::MAX, 5), omega: [1.5, -2.25, 1e-300, 7.0], duty: [-255, 0, 17, 255] }
-                .into(),
+            WheelState {
+                header: Header::new(u64::MAX, 5),
+                omega: [1.5, -2.25, 1e-300, 7.0],
+                duty: [-255, 0, 17, 255],
+            }
+            .into(),
             omni_protocol::EStop::new(Header::new(0, 0), true, "bumper \"hit\" ✓").into(),
         ];
         for msg in msgs {
@@ -480,7 +496,9 @@ mod tests {
         // one ulp off (found by the replay test).
         let mut state = 0x9e37_79b9_7f4a_7c15u64;
         let mut next = || {
-            state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
             let v = f64::from_bits(state >> 2) * if state & 1 == 0 { 1.0 } else { -1.0 };
             if v.is_finite() { v } else { 0.5 }
         };
@@ -492,7 +510,12 @@ mod tests {
             };
             let json = serde_json::to_vec(&p).unwrap();
             let back: PoseEstimate = serde_json::from_slice(&json).unwrap();
-            assert_eq!(omni_protocol::encode(&back), omni_protocol::encode(&p), "{}", String::from_utf8_lossy(&json));
+            assert_eq!(
+                omni_protocol::encode(&back),
+                omni_protocol::encode(&p),
+                "{}",
+                String::from_utf8_lossy(&json)
+            );
         }
     }
 
@@ -509,7 +532,12 @@ mod tests {
         for seq in 0..10 {
             let p = pose(seq);
             let stored = w
-                .write_sample("omni/r/state/pose", PoseEstimate::ENCODING, &omni_protocol::encode(&p), 100 + seq)
+                .write_sample(
+                    "omni/r/state/pose",
+                    PoseEstimate::ENCODING,
+                    &omni_protocol::encode(&p),
+                    100 + seq,
+                )
                 .unwrap();
             assert_eq!(stored, Stored::Json);
             if flush_every.is_some_and(|n| (seq as usize + 1).is_multiple_of(n)) {
@@ -519,7 +547,8 @@ mod tests {
         let stored = w.write_sample("omni/r/extra", "text/plain", b"hello", 500).unwrap();
         assert_eq!(stored, Stored::Raw);
         // An omni encoding whose bytes do not decode is kept raw, never lost.
-        let stored = w.write_sample("omni/r/state/pose", PoseEstimate::ENCODING, &[9, 9], 501).unwrap();
+        let stored =
+            w.write_sample("omni/r/state/pose", PoseEstimate::ENCODING, &[9, 9], 501).unwrap();
         assert_eq!(stored, Stored::Raw);
         assert_eq!(w.messages(), 12);
         w.finish().unwrap().into_inner()

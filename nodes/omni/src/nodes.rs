@@ -95,6 +95,9 @@ pub struct SimulatorArgs {
     /// Plant steps per second (wall time).
     #[arg(long, default_value_t = 50.0)]
     pub rate_hz: f64,
+    /// Steps per second while the wheels are stopped and no command is obeyed.
+    #[arg(long, default_value_t = 5.0)]
+    pub idle_rate_hz: f64,
     /// Where the robot starts: x,y,theta (m, m, rad).
     #[arg(long, value_name = "X,Y,THETA", default_value = "0,0,0", allow_hyphen_values = true)]
     pub initial_pose: String,
@@ -111,9 +114,12 @@ pub fn run_simulator(args: SimulatorArgs) -> Result<()> {
         return Err(BadInput(format!("--rate-hz {}: must be 1..=1000", args.rate_hz)).into());
     }
     let core = omni_simulator::SimulatorCore::new(&robot, &plant, initial);
-    let rate_hz = args.rate_hz;
+    if !(args.idle_rate_hz.is_finite() && args.idle_rate_hz >= 1.0) {
+        return Err(BadInput(format!("--idle-rate-hz {}: must be >= 1", args.idle_rate_hz)).into());
+    }
+    let (rate_hz, idle_rate_hz) = (args.rate_hz, args.idle_rate_hz);
     serve("simulator", &args.common, |node| async move {
-        omni_simulator::shell::run(&node, core, rate_hz).await.map(|()| node)
+        omni_simulator::shell::run(&node, core, rate_hz, idle_rate_hz).await.map(|()| node)
     })
 }
 

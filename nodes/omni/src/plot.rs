@@ -82,6 +82,9 @@ const WAYPOINT_COLOR: RGBColor = RGBColor(31, 90, 200);
 const WHEEL_COLORS: [RGBColor; 4] =
     [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40)];
 
+/// fl, fr, rl, rr: drawn in that order, widest first.
+const WHEEL_LINE_WIDTHS_PX: [u32; 4] = [6, 4, 3, 1];
+
 /// Above this many samples the dots are thinned (every k-th): an SVG of 100k circles is too
 /// heavy to open, and at 900 px the picture is the same.
 const MAX_DOTS: usize = 4000;
@@ -92,11 +95,10 @@ static FONT_TTF: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
 /// Registers the bundled font as plotters' `sans-serif`. With the `ab_glyph` feature on, every
 /// backend (SVG too) measures text with it, so this runs before any drawing.
-fn register_font() -> anyhow::Result<()> {
+pub(crate) fn register_font() -> anyhow::Result<()> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
-    let ok = *REGISTERED.get_or_init(|| {
-        plotters::style::register_font(FONT, FontStyle::Normal, FONT_TTF).is_ok()
-    });
+    let ok = *REGISTERED
+        .get_or_init(|| plotters::style::register_font(FONT, FontStyle::Normal, FONT_TTF).is_ok());
     anyhow::ensure!(ok, "the bundled font assets/DejaVuSans.ttf is not a valid TrueType font");
     Ok(())
 }
@@ -184,7 +186,9 @@ impl Bounds {
         points.filter(|(x, y)| x.is_finite() && y.is_finite()).fold(None, |b, (x, y)| {
             Some(match b {
                 None => Bounds { x: (x, x), y: (y, y) },
-                Some(b) => Bounds { x: (b.x.0.min(x), b.x.1.max(x)), y: (b.y.0.min(y), b.y.1.max(y)) },
+                Some(b) => {
+                    Bounds { x: (b.x.0.min(x), b.x.1.max(x)), y: (b.y.0.min(y), b.y.1.max(y)) }
+                }
             })
         })
     }
@@ -293,12 +297,8 @@ impl Drawing for TrajectoryDrawing<'_> {
 
         let estimates: Vec<Pose2> = plot.samples.iter().map(|s| s.estimate).collect();
         let truths: Vec<Pose2> = plot.samples.iter().filter_map(|s| s.truth).collect();
-        let all_points: Vec<(f64, f64)> = estimates
-            .iter()
-            .chain(&truths)
-            .chain(&plot.waypoints)
-            .map(|p| (p.x, p.y))
-            .collect();
+        let all_points: Vec<(f64, f64)> =
+            estimates.iter().chain(&truths).chain(&plot.waypoints).map(|p| (p.x, p.y)).collect();
         let Some(data) = Bounds::of(all_points.iter().copied()) else {
             return Err("no finite poses to plot".into());
         };
@@ -317,10 +317,14 @@ impl Drawing for TrajectoryDrawing<'_> {
             .y_label_area_size(Y_LABEL_PX)
             .build_cartesian_2d(view.x.0..view.x.1, view.y.0..view.y.1)
             .map_err(text)?;
+        let decimals = decimals_for(view.span());
+        let metres = |v: &f64| format!("{:.decimals$}", if v.abs() < 1e-9 { 0.0 } else { *v });
         chart
             .configure_mesh()
             .x_desc("x (m)")
             .y_desc("y (m)")
+            .x_label_formatter(&metres)
+            .y_label_formatter(&metres)
             .label_style((FONT, 16))
             .axis_desc_style((FONT, 18))
             .light_line_style(RGBColor(238, 238, 238))
@@ -378,7 +382,10 @@ impl Drawing for TrajectoryDrawing<'_> {
                 .map_err(text)?
                 .label("heading")
                 .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y), (x + 14, y - 5), (x + 20, y), (x + 14, y + 5)], style)
+                    PathElement::new(
+                        vec![(x, y), (x + 20, y), (x + 14, y - 5), (x + 20, y), (x + 14, y + 5)],
+                        style,
+                    )
                 });
             chart.draw_series(arrows.iter().map(|&i| head(&estimates[i]))).map_err(text)?;
         }
@@ -400,7 +407,8 @@ impl Drawing for TrajectoryDrawing<'_> {
                 .map_err(text)?
                 .label("waypoints")
                 .legend(move |(x, y)| {
-                    EmptyElement::at((x + 10, y)) + Polygon::new(legend_shape.clone(), WAYPOINT_COLOR.filled())
+                    EmptyElement::at((x + 10, y))
+                        + Polygon::new(legend_shape.clone(), WAYPOINT_COLOR.filled())
                 });
         }
 
@@ -463,8 +471,8 @@ fn draw_wheel_panel<DB: DrawingBackend>(
         .configure_mesh()
         .x_desc("t (s)")
         .y_desc(y_desc)
-        .x_label_formatter(&|v| format!("{v:.t_decimals$}"))
-        .y_label_formatter(&|v| format!("{v:.y_decimals$}"))
+        .x_label_formatter(&|v| format!("{:.t_decimals$}", if v.abs() < 1e-9 { 0.0 } else { *v }))
+        .y_label_formatter(&|v| format!("{:.y_decimals$}", if v.abs() < 1e-9 { 0.0 } else { *v }))
         .label_style((FONT, 15))
         .axis_desc_style((FONT, 17))
         .light_line_style(RGBColor(238, 238, 238))
@@ -473,11 +481,16 @@ fn draw_wheel_panel<DB: DrawingBackend>(
         .map_err(text)?;
     for (wheel, points) in Wheel::ALL.into_iter().zip(series) {
         let color = WHEEL_COLORS[wheel.index()];
+        // Wheels often run at the same speed (fl = rr when driving straight): each line is
+        // narrower than the one before, so a line on top of another still shows both.
+        let width = WHEEL_LINE_WIDTHS_PX[wheel.index()];
         chart
-            .draw_series(LineSeries::new(points, color.stroke_width(2)))
+            .draw_series(LineSeries::new(points, color.stroke_width(width)))
             .map_err(text)?
             .label(wheel.short())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(3)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(width.max(2)))
+            });
     }
     chart
         .configure_series_labels()
@@ -498,7 +511,8 @@ impl Drawing for WheelsDrawing<'_> {
         let area = root.titled(title, (FONT, 24)).map_err(text)?;
         let t0 = plot.samples.first().map_or(0.0, |s| s.t_s);
         let t1 = plot.samples.last().map_or(1.0, |s| s.t_s).max(t0 + 1e-3);
-        let duty = std::array::from_fn(|i| plot.samples.iter().map(|s| (s.t_s, s.duty[i])).collect());
+        let duty =
+            std::array::from_fn(|i| plot.samples.iter().map(|s| (s.t_s, s.duty[i])).collect());
         let has_omega = plot.samples.iter().any(|s| s.omega.is_some());
         if has_omega {
             let omega = std::array::from_fn(|i| {
@@ -508,7 +522,13 @@ impl Drawing for WheelsDrawing<'_> {
             draw_wheel_panel(&panels[0], "duty", "MegaPi duty", (t0, t1), duty)?;
             draw_wheel_panel(&panels[1], "wheel speed", "omega (rad/s)", (t0, t1), omega)?;
         } else {
-            draw_wheel_panel(&area, "duty (no wheel speeds in this source)", "MegaPi duty", (t0, t1), duty)?;
+            draw_wheel_panel(
+                &area,
+                "duty (no wheel speeds in this source)",
+                "MegaPi duty",
+                (t0, t1),
+                duty,
+            )?;
         }
         Ok(())
     }
@@ -548,7 +568,8 @@ pub fn read_csv(path: &Path) -> anyhow::Result<(TrajectoryPlot, WheelPlot)> {
     let duty_cols: Option<Vec<usize>> =
         Wheel::ALL.iter().map(|w| find(&format!("duty_{}", w.short()))).collect();
 
-    let name = path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into());
+    let name =
+        path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into());
     let mut trajectory = TrajectoryPlot { title: name.clone(), ..Default::default() };
     let mut wheels = WheelPlot { title: format!("{name}: wheels"), samples: Vec::new() };
     for (index, line) in lines {
@@ -638,8 +659,11 @@ pub fn plots_from_messages(
             }
         },
     };
-    let mine: Vec<(&PlotMessage, Topic)> =
-        parsed.iter().filter(|(_, k)| k.robot.as_str() == robot).map(|(m, k)| (*m, k.topic)).collect();
+    let mine: Vec<(&PlotMessage, Topic)> = parsed
+        .iter()
+        .filter(|(_, k)| k.robot.as_str() == robot)
+        .map(|(m, k)| (*m, k.topic))
+        .collect();
     let t0 = mine.iter().map(|(m, _)| m.log_time_ns).min().unwrap_or(0);
     let t_s = |m: &PlotMessage| m.log_time_ns.saturating_sub(t0) as f64 * 1e-9;
 
@@ -672,7 +696,11 @@ pub fn plots_from_messages(
     } else {
         poses
             .iter()
-            .map(|&(t, estimate)| TrajectorySample { t_s: t, estimate, truth: nearest(&truth, t, 0.25) })
+            .map(|&(t, estimate)| TrajectorySample {
+                t_s: t,
+                estimate,
+                truth: nearest(&truth, t, 0.25),
+            })
             .collect()
     };
     let trajectory = TrajectoryPlot {
@@ -706,7 +734,8 @@ pub fn read_mcap(path: &Path, robot: Option<&str>) -> anyhow::Result<(Trajectory
             Some(PlotMessage { key: m.key, log_time_ns: m.log_time_ns, message })
         })
         .collect();
-    let title = path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into());
+    let title =
+        path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into());
     plots_from_messages(&title, &messages, robot)
 }
 
@@ -723,6 +752,9 @@ pub struct Args {
     /// The robot to plot, when the recording has several.
     #[arg(long)]
     pub robot: Option<String>,
+    /// Draw this course's waypoints (a CSV has none; a recording has its `plan/goal`s).
+    #[arg(long, value_name = "FILE")]
+    pub course: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -739,6 +771,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .into());
         }
     };
+    let mut trajectory = trajectory;
+    if let Some(path) = &args.course {
+        let course = crate::configs::course(Some(path))?;
+        let planner = omni_planner::Planner::new(&course);
+        trajectory.waypoints = planner.goals().iter().map(|(pose, _)| *pose).collect();
+    }
     if args.wheels {
         write_wheels(&args.output, &wheels)?;
         eprintln!("wrote {} ({} wheel samples)", args.output.display(), wheels.samples.len());
@@ -769,7 +807,8 @@ mod tests {
 
     #[test]
     fn arrows_at_start_end_on_distance_and_on_turns() {
-        let mut poses: Vec<Pose2> = (0..=10).map(|i| Pose2::new(i as f64 * 0.1, 0.0, 0.0)).collect();
+        let mut poses: Vec<Pose2> =
+            (0..=10).map(|i| Pose2::new(i as f64 * 0.1, 0.0, 0.0)).collect();
         // Then turn in place by 0.25 rad a step.
         poses.extend((1..=4).map(|k| Pose2::new(1.0, 0.0, k as f64 * 0.25)));
         let idx = arrow_indices(&poses, 0.35, 0.5);

@@ -236,7 +236,9 @@ pub fn default_file_name(robot: &RobotName, unix_s: u64) -> String {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let duration = match args.duration {
         Some(d) if !(d.is_finite() && d > 0.0) => {
-            return Err(BadInput(format!("--duration {d}: must be a positive number of seconds")).into());
+            return Err(
+                BadInput(format!("--duration {d}: must be a positive number of seconds")).into()
+            );
         }
         d => d.map(Duration::from_secs_f64),
     };
@@ -246,7 +248,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.keys.iter().map(|k| live::resolve_key(k, &args.robot)).collect::<Result<_, _>>()?
     };
     let path = args.output.clone().unwrap_or_else(|| {
-        PathBuf::from(default_file_name(&args.robot, omni_runtime::clock::wall_ns() / 1_000_000_000))
+        PathBuf::from(default_file_name(
+            &args.robot,
+            omni_runtime::clock::wall_ns() / 1_000_000_000,
+        ))
     });
     omni_runtime::block_on(async move {
         let session = live::open_session(&args.zenoh).await?;

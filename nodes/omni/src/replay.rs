@@ -78,8 +78,9 @@ pub fn key_filters(args: &[String]) -> Result<Vec<KeyExpr<'static>>, BadInput> {
             } else {
                 format!("omni/*/{a}")
             };
-            KeyExpr::try_from(expr.clone())
-                .map_err(|e| BadInput(format!("--keys {a:?} -> {expr:?}: not a key expression: {e}")))
+            KeyExpr::try_from(expr.clone()).map_err(|e| {
+                BadInput(format!("--keys {a:?} -> {expr:?}: not a key expression: {e}"))
+            })
         })
         .collect()
 }
@@ -93,13 +94,19 @@ pub fn remap_key(key: &str, robot: Option<&RobotName>) -> String {
 }
 
 /// The samples to publish, in recorded (receive) order, at `speed`.
-pub fn plan(rec: &Recording, filters: &[KeyExpr<'_>], robot: Option<&RobotName>, speed: f64) -> ReplayPlan {
+pub fn plan(
+    rec: &Recording,
+    filters: &[KeyExpr<'_>],
+    robot: Option<&RobotName>,
+    speed: f64,
+) -> ReplayPlan {
     let mut messages: Vec<&mcap_io::RecordedMessage> = rec
         .messages
         .iter()
         .filter(|m| {
             filters.is_empty()
-                || KeyExpr::try_from(m.key.as_str()).is_ok_and(|k| filters.iter().any(|f| f.intersects(&k)))
+                || KeyExpr::try_from(m.key.as_str())
+                    .is_ok_and(|k| filters.iter().any(|f| f.intersects(&k)))
         })
         .collect();
     messages.sort_by_key(|m| m.log_time_ns);
@@ -125,12 +132,19 @@ pub fn plan(rec: &Recording, filters: &[KeyExpr<'_>], robot: Option<&RobotName>,
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     if !(args.speed.is_finite() && args.speed >= 0.0) {
-        return Err(BadInput(format!("--speed {}: must be 0 (as fast as possible) or positive", args.speed)).into());
+        return Err(BadInput(format!(
+            "--speed {}: must be 0 (as fast as possible) or positive",
+            args.speed
+        ))
+        .into());
     }
     let filters = key_filters(&args.keys)?;
     let rec = mcap_io::read_file(&args.file)?;
     if let Some(why) = &rec.truncated {
-        eprintln!("{}: the recording ends early ({why}); replaying what is there", args.file.display());
+        eprintln!(
+            "{}: the recording ends early ({why}); replaying what is there",
+            args.file.display()
+        );
     }
     let plan = plan(&rec, &filters, args.robot.as_ref(), args.speed);
     for why in plan.skipped.iter().take(5) {
@@ -140,7 +154,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         eprintln!("... and {} more skipped", plan.skipped.len() - 5);
     }
     if plan.items.is_empty() {
-        return Err(BadInput(format!("{}: nothing to replay (no messages match)", args.file.display())).into());
+        return Err(BadInput(format!(
+            "{}: nothing to replay (no messages match)",
+            args.file.display()
+        ))
+        .into());
     }
     omni_runtime::block_on(replay(args, plan))?
 }
@@ -169,7 +187,11 @@ async fn replay(args: Args, plan: ReplayPlan) -> anyhow::Result<()> {
         plan.items.len(),
         plan.duration_s,
         args.file.display(),
-        if args.speed > 0.0 { format!(" at {}x", args.speed) } else { " as fast as possible".into() }
+        if args.speed > 0.0 {
+            format!(" at {}x", args.speed)
+        } else {
+            " as fast as possible".into()
+        }
     );
     let signal = omni_runtime::shutdown_signal();
     tokio::pin!(signal);
@@ -185,14 +207,19 @@ async fn replay(args: Args, plan: ReplayPlan) -> anyhow::Result<()> {
                     _ = tokio::time::sleep_until(due) => {}
                 }
             }
-            let Some(p) = publishers.get(&(item.key.clone(), item.encoding.clone())) else { continue };
+            let Some(p) = publishers.get(&(item.key.clone(), item.encoding.clone())) else {
+                continue;
+            };
             p.put(item.payload.clone())
                 .await
                 .map_err(|e| anyhow::anyhow!("cannot publish on {}: {e}", item.key))?;
             published += 1;
             if progress && last_progress.elapsed() >= Duration::from_millis(250) {
                 last_progress = tokio::time::Instant::now();
-                eprint!("\rreplayed {published} messages, {:.1} s   ", start.elapsed().as_secs_f64());
+                eprint!(
+                    "\rreplayed {published} messages, {:.1} s   ",
+                    start.elapsed().as_secs_f64()
+                );
                 let _ = std::io::stderr().flush();
             }
         }
@@ -223,9 +250,17 @@ mod tests {
     fn recording() -> Recording {
         let mut w = McapWriter::new(Cursor::new(Vec::new())).unwrap();
         for i in 0..4u64 {
-            let m = TwistCmd { header: Header::new(i, i), twist: Twist2::new(0.1 * i as f64, 0.0, 0.0) };
-            w.write_sample("omni/a/cmd/twist", TwistCmd::ENCODING, &omni_protocol::encode(&m), 1_000_000_000 + i * 500_000_000)
-                .unwrap();
+            let m = TwistCmd {
+                header: Header::new(i, i),
+                twist: Twist2::new(0.1 * i as f64, 0.0, 0.0),
+            };
+            w.write_sample(
+                "omni/a/cmd/twist",
+                TwistCmd::ENCODING,
+                &omni_protocol::encode(&m),
+                1_000_000_000 + i * 500_000_000,
+            )
+            .unwrap();
         }
         w.write_sample("omni/a/other", "text/plain", b"x", 1_250_000_000).unwrap();
         mcap_io::read_bytes(&w.finish().unwrap().into_inner()).unwrap()

@@ -15,22 +15,16 @@ use std::time::Instant;
 use anyhow::Context as _;
 use omni_controller::ControllerParams;
 use omni_mecanum::RobotConfig;
-use omni_mecanum::config::{self, ConfigError, Validate};
-use omni_mecanum::robot::SEED_ROBOT_TOML;
 use omni_mecanum::wrap_angle;
 use omni_planner::Course;
 use omni_protocol::Pose2;
 use omni_simulator::PlantConfig;
 use serde::Serialize;
-use serde::de::DeserializeOwned;
 
 use crate::BadInput;
+use crate::configs::{self, load_with_origin};
 use crate::lockstep::{Lockstep, Outcome, Setup, StepRow};
 use crate::plot::{self, TrajectoryPlot, TrajectorySample};
-
-const SEED_SIM_COURSE: &str = include_str!("../../../configs/courses/seed-sim.toml");
-const DEFAULT_CONTROLLER: &str = include_str!("../../../configs/controller/default.toml");
-const IDEAL_PLANT: &str = include_str!("../../../configs/plants/ideal.toml");
 
 /// Simulated seconds allowed per goal before a run is declared stuck.
 const MAX_TIME_PER_GOAL_S: f64 = 120.0;
@@ -70,21 +64,6 @@ pub struct Args {
     pub max_time: Option<f64>,
 }
 
-/// A config file, or the built-in text when no file was given.
-fn load_or<T: DeserializeOwned + Validate>(
-    path: Option<&Path>,
-    builtin_name: &str,
-    builtin: &str,
-) -> Result<(T, String), ConfigError> {
-    match path {
-        Some(p) => Ok((config::load(p)?, p.display().to_string())),
-        None => {
-            let origin = format!("<built-in {builtin_name}>");
-            Ok((config::parse(&origin, builtin)?, origin))
-        }
-    }
-}
-
 fn bad(msg: String) -> anyhow::Error {
     BadInput(msg).into()
 }
@@ -102,13 +81,13 @@ pub struct Prepared {
 /// Loads and checks everything `args` names (errors are exit code 2).
 pub fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     let (mut course, course_origin): (Course, _) =
-        load_or(args.course.as_deref(), "seed-sim.toml", SEED_SIM_COURSE)?;
+        load_with_origin(args.course.as_deref(), configs::COURSE)?;
     let (mut controller, controller_origin): (ControllerParams, _) =
-        load_or(args.controller.as_deref(), "default.toml", DEFAULT_CONTROLLER)?;
+        load_with_origin(args.controller.as_deref(), configs::CONTROLLER)?;
     let (robot, robot_origin): (RobotConfig, _) =
-        load_or(args.robot.as_deref(), "robot.toml", SEED_ROBOT_TOML)?;
+        load_with_origin(args.robot.as_deref(), configs::ROBOT)?;
     let (plant, plant_origin): (PlantConfig, _) =
-        load_or(args.plant.as_deref(), "ideal.toml", IDEAL_PLANT)?;
+        load_with_origin(args.plant.as_deref(), configs::PLANT)?;
 
     if let Some(dt) = args.dt {
         if !(dt.is_finite() && dt > 0.0 && dt <= 1.0) {

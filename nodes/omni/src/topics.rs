@@ -66,7 +66,11 @@ impl KeySeen {
 }
 
 /// The table `omni topics` prints.
-pub fn format_report(nodes: &BTreeMap<String, BTreeSet<String>>, keys: &BTreeMap<String, KeySeen>, window_s: f64) -> String {
+pub fn format_report(
+    nodes: &BTreeMap<String, BTreeSet<String>>,
+    keys: &BTreeMap<String, KeySeen>,
+    window_s: f64,
+) -> String {
     let mut out = String::new();
     if nodes.is_empty() {
         out.push_str("no live nodes\n");
@@ -86,22 +90,38 @@ pub fn format_report(nodes: &BTreeMap<String, BTreeSet<String>>, keys: &BTreeMap
     let width = keys.keys().map(String::len).max().unwrap_or(3).max(3);
     let types: BTreeMap<&String, String> = keys
         .iter()
-        .map(|(k, s)| (k, s.types.iter().map(|t| short_type(t).to_owned()).collect::<Vec<_>>().join("|")))
+        .map(|(k, s)| {
+            (k, s.types.iter().map(|t| short_type(t).to_owned()).collect::<Vec<_>>().join("|"))
+        })
         .collect();
     let twidth = types.values().map(String::len).max().unwrap_or(4).max(4);
-    out.push_str(&format!("\n{:width$}  {:twidth$}  {:>9}  {:>10}\n", "KEY", "TYPE", "RATE (Hz)", "PUBLISHERS"));
+    out.push_str(&format!(
+        "\n{:width$}  {:twidth$}  {:>9}  {:>10}\n",
+        "KEY", "TYPE", "RATE (Hz)", "PUBLISHERS"
+    ));
     for (key, seen) in keys {
         let rate = seen.rate_hz().map_or_else(|| "-".to_owned(), |r| format!("{r:.1}"));
         let pubs = seen.publishers().map_or_else(|| "?".to_owned(), |p| p.to_string());
-        let bad = if seen.undecodable > 0 { format!("  ({} undecodable)", seen.undecodable) } else { String::new() };
-        out.push_str(&format!("{key:width$}  {:twidth$}  {rate:>9}  {pubs:>10}{bad}\n", types[key]));
+        let bad = if seen.undecodable > 0 {
+            format!("  ({} undecodable)", seen.undecodable)
+        } else {
+            String::new()
+        };
+        out.push_str(&format!(
+            "{key:width$}  {:twidth$}  {rate:>9}  {pubs:>10}{bad}\n",
+            types[key]
+        ));
     }
     out
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     if !(args.window.is_finite() && args.window > 0.0 && args.window <= 3600.0) {
-        return Err(crate::BadInput(format!("--window {}: must be between 0 and 3600 seconds", args.window)).into());
+        return Err(crate::BadInput(format!(
+            "--window {}: must be between 0 and 3600 seconds",
+            args.window
+        ))
+        .into());
     }
     omni_runtime::block_on(topics(args))?
 }
@@ -142,7 +162,10 @@ async fn topics(args: Args) -> anyhow::Result<()> {
 }
 
 /// Live nodes by robot, from the liveliness tokens matching `expr`.
-async fn alive(session: &zenoh::Session, expr: &str) -> anyhow::Result<BTreeMap<String, BTreeSet<String>>> {
+async fn alive(
+    session: &zenoh::Session,
+    expr: &str,
+) -> anyhow::Result<BTreeMap<String, BTreeSet<String>>> {
     let replies = session
         .liveliness()
         .get(expr)
@@ -189,8 +212,17 @@ mod tests {
         let rate = seen.rate_hz().unwrap();
         assert!((rate - 21.0 / 1.05).abs() < 1e-9, "{rate}");
         let mut raw = KeySeen::default();
-        raw.push(0.0, &RawSample { key: "omni/r/x".into(), encoding: "text/plain".into(), payload: vec![], received_ns: 0 });
-        let keys = BTreeMap::from([("omni/r/cmd/twist".to_owned(), seen), ("omni/r/x".to_owned(), raw)]);
+        raw.push(
+            0.0,
+            &RawSample {
+                key: "omni/r/x".into(),
+                encoding: "text/plain".into(),
+                payload: vec![],
+                received_ns: 0,
+            },
+        );
+        let keys =
+            BTreeMap::from([("omni/r/cmd/twist".to_owned(), seen), ("omni/r/x".to_owned(), raw)]);
         let nodes = BTreeMap::from([("r".to_owned(), BTreeSet::from(["controller".to_owned()]))]);
         let text = format_report(&nodes, &keys, 1.0);
         assert!(text.contains("robot r: 1 node alive: controller"), "{text}");

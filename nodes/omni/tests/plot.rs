@@ -3,28 +3,46 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use omni::plot::{TrajectoryPlot, TrajectorySample, WheelPlot, WheelSample, write_trajectory, write_wheels};
+use omni::plot::{
+    TrajectoryPlot, TrajectorySample, WheelPlot, WheelSample, write_trajectory, write_wheels,
+};
 use omni_protocol::Pose2;
 
 fn out_dir(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("plot-{name}-{}", std::process::id()));
+    let dir =
+        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("plot-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     dir
 }
 
 /// The seed course, driven crudely: straight lines, turning on the way.
 fn course() -> TrajectoryPlot {
-    let waypoints = [(-1.0, 0.0, 0.0), (-1.0, 1.0, 1.57), (-2.0, 1.0, 0.0), (-2.0, 2.0, -1.57), (-1.0, 1.0, -0.78), (0.0, 0.0, 0.0)]
-        .map(|(x, y, t)| Pose2::new(x, y, t));
+    let waypoints = [
+        (-1.0, 0.0, 0.0),
+        (-1.0, 1.0, 1.57),
+        (-2.0, 1.0, 0.0),
+        (-2.0, 2.0, -1.57),
+        (-1.0, 1.0, -0.78),
+        (0.0, 0.0, 0.0),
+    ]
+    .map(|(x, y, t)| Pose2::new(x, y, t));
     let mut samples = Vec::new();
     let mut from = Pose2::new(0.0, 0.0, 0.0);
     let mut t_s = 0.0;
     for w in waypoints {
         for k in 1..=40 {
             let f = k as f64 / 40.0;
-            let p = Pose2::new(from.x + f * (w.x - from.x), from.y + f * (w.y - from.y), from.theta + f * (w.theta - from.theta));
+            let p = Pose2::new(
+                from.x + f * (w.x - from.x),
+                from.y + f * (w.y - from.y),
+                from.theta + f * (w.theta - from.theta),
+            );
             t_s += 0.05;
-            samples.push(TrajectorySample { t_s, estimate: p, truth: Some(Pose2::new(p.x * 1.02, p.y * 0.98, p.theta)) });
+            samples.push(TrajectorySample {
+                t_s,
+                estimate: p,
+                truth: Some(Pose2::new(p.x * 1.02, p.y * 0.98, p.theta)),
+            });
         }
         from = w;
     }
@@ -59,7 +77,10 @@ fn trajectory_png_has_dots_arrows_stars_and_text() {
     assert!(count_pixels(&rgb, [40, 40, 40]) > 100, "truth dots");
     // Text is rasterised from the bundled font: dark anti-aliased pixels in the title band.
     let title_band = &rgb[..(w as usize * 30 * 3)];
-    assert!(title_band.chunks_exact(3).filter(|p| p[0] < 100 && p[1] < 100 && p[2] < 100).count() > 50, "title text");
+    assert!(
+        title_band.chunks_exact(3).filter(|p| p[0] < 100 && p[1] < 100 && p[2] < 100).count() > 50,
+        "title text"
+    );
 }
 
 #[test]
@@ -69,7 +90,16 @@ fn trajectory_svg_has_the_figure_2_elements() {
     write_trajectory(&path, &course()).unwrap();
     let svg = std::fs::read_to_string(&path).unwrap();
     assert!(svg.starts_with("<svg"), "{}", &svg[..40.min(svg.len())]);
-    for text in ["x (m)", "y (m)", "estimate", "truth (simulator)", "heading", "waypoints", "seed course", "2, 5"] {
+    for text in [
+        "x (m)",
+        "y (m)",
+        "estimate",
+        "truth (simulator)",
+        "heading",
+        "waypoints",
+        "seed course",
+        "2, 5",
+    ] {
         assert!(svg.contains(text), "missing {text:?}");
     }
     assert!(svg.matches("<circle").count() >= 240, "a dot per step");
@@ -80,7 +110,11 @@ fn trajectory_svg_has_the_figure_2_elements() {
 fn equal_aspect_one_metre_is_as_long_on_both_axes() {
     // A long thin run: the y range must grow to keep metres square.
     let samples = (0..100)
-        .map(|i| TrajectorySample { t_s: i as f64, estimate: Pose2::new(i as f64 * 0.05, 0.0, 0.0), truth: None })
+        .map(|i| TrajectorySample {
+            t_s: i as f64,
+            estimate: Pose2::new(i as f64 * 0.05, 0.0, 0.0),
+            truth: None,
+        })
         .collect();
     let plot = TrajectoryPlot { title: "thin".into(), samples, waypoints: vec![] };
     let dir = out_dir("aspect");
@@ -96,8 +130,10 @@ fn equal_aspect_one_metre_is_as_long_on_both_axes() {
         .map(|(i, _)| (i % w as usize, i / w as usize))
         .filter(|(x, _)| (150..550).contains(x))
         .collect();
-    let (xmin, xmax) = (red.iter().map(|p| p.0).min().unwrap(), red.iter().map(|p| p.0).max().unwrap());
-    let (ymin, ymax) = (red.iter().map(|p| p.1).min().unwrap(), red.iter().map(|p| p.1).max().unwrap());
+    let (xmin, xmax) =
+        (red.iter().map(|p| p.0).min().unwrap(), red.iter().map(|p| p.0).max().unwrap());
+    let (ymin, ymax) =
+        (red.iter().map(|p| p.1).min().unwrap(), red.iter().map(|p| p.1).max().unwrap());
     assert!(xmax - xmin > 350, "{xmin}..{xmax}");
     assert!(ymax - ymin < 12, "a straight line stays a line: {ymin}..{ymax}");
 }
@@ -108,7 +144,11 @@ fn wheels_png_and_svg() {
         .map(|i| {
             let t = i as f64 * 0.05;
             let d = 100.0 * (t).sin();
-            WheelSample { t_s: t, duty: [d, -d, d * 0.5, 0.0], omega: Some([d * 0.14, -d * 0.14, d * 0.07, 0.0]) }
+            WheelSample {
+                t_s: t,
+                duty: [d, -d, d * 0.5, 0.0],
+                omega: Some([d * 0.14, -d * 0.14, d * 0.07, 0.0]),
+            }
         })
         .collect();
     let plot = WheelPlot { title: "wheels".into(), samples };
@@ -151,7 +191,19 @@ fn omni_plot_reads_the_simulate_csv() {
     let (code, err) = omni(&["plot", csv.to_str().unwrap(), "-o", svg.to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
     assert!(err.contains("3 poses"), "{err}");
-    let (code, err) = omni(&["plot", csv.to_str().unwrap(), "-o", png.to_str().unwrap(), "--wheels"]);
+    let course = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/courses/seed-sim.toml");
+    let (code, err) = omni(&[
+        "plot",
+        csv.to_str().unwrap(),
+        "-o",
+        svg.to_str().unwrap(),
+        "--course",
+        course.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("6 waypoints"), "{err}");
+    let (code, err) =
+        omni(&["plot", csv.to_str().unwrap(), "-o", png.to_str().unwrap(), "--wheels"]);
     assert_eq!(code, 0, "{err}");
     assert_eq!(png_rgb(&png).0, 1200);
 }
@@ -161,14 +213,17 @@ fn omni_plot_names_the_bad_line() {
     let dir = out_dir("badcsv");
     let csv = dir.join("bad.csv");
     std::fs::write(&csv, CSV.replace("0.10,0.01", "0.10,abc")).unwrap();
-    let (code, err) = omni(&["plot", csv.to_str().unwrap(), "-o", dir.join("x.svg").to_str().unwrap()]);
+    let (code, err) =
+        omni(&["plot", csv.to_str().unwrap(), "-o", dir.join("x.svg").to_str().unwrap()]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("bad.csv:3") && err.contains("\"abc\""), "{err}");
-    let (code, err) = omni(&["plot", "/nonexistent/run.csv", "-o", dir.join("x.svg").to_str().unwrap()]);
+    let (code, err) =
+        omni(&["plot", "/nonexistent/run.csv", "-o", dir.join("x.svg").to_str().unwrap()]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("/nonexistent/run.csv"), "{err}");
     std::fs::write(&csv, "a,b\n1,2\n").unwrap();
-    let (code, err) = omni(&["plot", csv.to_str().unwrap(), "-o", dir.join("x.svg").to_str().unwrap()]);
+    let (code, err) =
+        omni(&["plot", csv.to_str().unwrap(), "-o", dir.join("x.svg").to_str().unwrap()]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("no column \"t\""), "{err}");
 }

@@ -26,10 +26,25 @@ pub use shutdown::shutdown_signal;
 /// Runs an async node on the multi-thread tokio runtime Zenoh needs (a current-thread runtime
 /// panics inside `zenoh::open`). Two workers: the nodes are small.
 pub fn block_on<F: std::future::Future>(fut: F) -> anyhow::Result<F::Output> {
+    if std::env::var_os(zenoh_runtime_env::NAME).is_none() {
+        // SAFETY: called before the runtime (or anything else) has started a thread, so no
+        // other thread can be reading the environment.
+        unsafe { std::env::set_var(zenoh_runtime_env::NAME, zenoh_runtime_env::LEAN) };
+    }
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .map_err(|e| anyhow::anyhow!("cannot start the tokio runtime: {e}"))?;
     Ok(rt.block_on(fut))
+}
+
+/// Zenoh's own thread pools. Its default is six threads in five runtimes per process; an Omni
+/// node moves a few hundred small messages a second, so all of Zenoh's work is handed over to
+/// one runtime of one worker: fewer threads, fewer wake-ups, less idle CPU and memory. Set
+/// `ZENOH_RUNTIME` yourself to override.
+pub mod zenoh_runtime_env {
+    pub const NAME: &str = "ZENOH_RUNTIME";
+    pub const LEAN: &str =
+        "(rx: (handover: app), acc: (handover: app), net: (handover: app), app: (worker_threads: 1))";
 }

@@ -328,6 +328,8 @@ pub struct SimStep {
 pub struct SimulatorCore {
     gate: SafetyGate,
     plant: Plant,
+    /// What the wheels were told at the previous [`SimulatorCore::advance`] (real-time use).
+    applied: DriveOutput,
 }
 
 impl SimulatorCore {
@@ -335,6 +337,7 @@ impl SimulatorCore {
         Self {
             gate: SafetyGate::new(robot.drive_model(), robot.safety),
             plant: Plant::new(robot, plant, initial),
+            applied: DriveOutput::STOP,
         }
     }
 
@@ -355,6 +358,28 @@ impl SimulatorCore {
         self.plant.step(out.duty, dt_s);
         SimStep {
             wheels: WheelState { header: Header::default(), omega: out.omega, duty: out.duty },
+            truth: PoseEstimate {
+                header: Header::default(),
+                pose: self.plant.pose(),
+                twist: self.plant.world_twist(),
+            },
+        }
+    }
+
+    /// Real time, where the coming interval is not known in advance (the simulator node): runs
+    /// the plant over the `elapsed_s` that has passed since the previous call with the duties
+    /// applied then, then applies the duties the gate allows at `now_s`, held until the next
+    /// call. The wheel state (stamped now by the shell) and the truth are both at `now_s`, so
+    /// an estimator integrating between stamps follows the plant exactly.
+    pub fn advance(&mut self, now_s: f64, elapsed_s: f64) -> SimStep {
+        self.plant.step(self.applied.duty, elapsed_s);
+        self.applied = self.gate.output(now_s);
+        SimStep {
+            wheels: WheelState {
+                header: Header::default(),
+                omega: self.applied.omega,
+                duty: self.applied.duty,
+            },
             truth: PoseEstimate {
                 header: Header::default(),
                 pose: self.plant.pose(),

@@ -182,3 +182,23 @@ fn plant_files_load_and_bad_ones_name_the_key_and_line() {
     let err = parse::<PlantConfig>("p.toml", "motor_lag = 0.1\n").unwrap_err();
     assert!(err.to_string().contains("unknown field `motor_lag`"), "{err}");
 }
+
+#[test]
+fn advance_holds_the_previous_duties_over_the_elapsed_interval() {
+    use omni_mecanum::RobotConfig;
+    use omni_protocol::{Pose2, Twist2};
+    use omni_simulator::{PlantConfig, SimulatorCore};
+    let robot = RobotConfig::seed();
+    let mut core = SimulatorCore::new(&robot, &PlantConfig::default(), Pose2::default());
+    core.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.0).unwrap();
+    // The first call applies the twist; nothing has moved yet.
+    let first = core.advance(0.0, 0.0);
+    assert_eq!(first.truth.pose, Pose2::default());
+    assert!(first.wheels.omega.iter().all(|w| *w > 0.0));
+    // 0.1 s later the plant has driven 0.1 s with those duties, whatever comes next.
+    core.on_twist(Twist2::ZERO, 0.1).unwrap();
+    let second = core.advance(0.1, 0.1);
+    let expected = robot.geometry.forward(first.wheels.omega).vx * 0.1;
+    assert!((second.truth.pose.x - expected).abs() < 1e-12, "{:?}", second.truth.pose);
+    assert_eq!(second.wheels.duty, [0; 4]);
+}

@@ -50,7 +50,8 @@ impl EtcOmni {
             USERS.iter().chain([&GUEST]).map(|(u, p)| format!("{u}:{p}\n")).collect();
         std::fs::write(dir.join("zenoh-users.txt"), users).expect("cannot write the dictionary");
         let etc = EtcOmni { dir };
-        for name in ["robot.json5", "robot-tls.json5", "laptop.json5", "laptop-tls.json5", "local.json5"]
+        for name in
+            ["robot.json5", "robot-tls.json5", "laptop.json5", "laptop-tls.json5", "local.json5"]
         {
             let text = std::fs::read_to_string(shipped(name))
                 .unwrap_or_else(|e| panic!("cannot read configs/zenoh/{name}: {e}"));

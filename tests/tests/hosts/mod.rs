@@ -52,7 +52,8 @@ fn remove_stale_namespaces() {
     let Ok(out) = Command::new("ip").args(["netns", "list"]).output() else { return };
     for line in String::from_utf8_lossy(&out.stdout).lines() {
         let name = line.split_whitespace().next().unwrap_or("");
-        let Some(rest) = name.strip_prefix("omni-r-").or_else(|| name.strip_prefix("omni-l-")) else {
+        let Some(rest) = name.strip_prefix("omni-r-").or_else(|| name.strip_prefix("omni-l-"))
+        else {
             continue;
         };
         let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<i32>().ok()) else {
@@ -83,16 +84,28 @@ impl TwoHosts {
         static N: AtomicU32 = AtomicU32::new(0);
         let n = N.fetch_add(1, Ordering::Relaxed);
         let pid = std::process::id();
-        let hosts =
-            TwoHosts { robot_ns: format!("omni-r-{pid}-{n}"), laptop_ns: format!("omni-l-{pid}-{n}") };
+        let hosts = TwoHosts {
+            robot_ns: format!("omni-r-{pid}-{n}"),
+            laptop_ns: format!("omni-l-{pid}-{n}"),
+        };
         // From here on, Drop deletes whatever was made.
         ip(&["netns", "add", &hosts.robot_ns])?;
         ip(&["netns", "add", &hosts.laptop_ns])?;
         // Both ends are created directly inside their namespaces: nothing appears, even
         // briefly, in the machine's own namespace, and parallel tests never collide on a name.
         ip(&[
-            "link", "add", IFACE, "netns", &hosts.robot_ns, "type", "veth", "peer", "name", IFACE,
-            "netns", &hosts.laptop_ns,
+            "link",
+            "add",
+            IFACE,
+            "netns",
+            &hosts.robot_ns,
+            "type",
+            "veth",
+            "peer",
+            "name",
+            IFACE,
+            "netns",
+            &hosts.laptop_ns,
         ])?;
         for (ns, addr) in [(&hosts.robot_ns, ROBOT_IP), (&hosts.laptop_ns, LAPTOP_IP)] {
             ip(&["-n", ns, "addr", "add", &format!("{addr}/30"), "dev", IFACE])?;
@@ -224,7 +237,10 @@ impl NsProc {
     /// prefix removed.
     pub fn probe_lines(&self) -> Vec<String> {
         let log = self.log();
-        log.lines().filter_map(|l| l.split_once("PROBE ")).map(|(_, rest)| rest.to_owned()).collect()
+        log.lines()
+            .filter_map(|l| l.split_once("PROBE "))
+            .map(|(_, rest)| rest.to_owned())
+            .collect()
     }
 }
 

@@ -5,22 +5,13 @@ use omni_protocol::Wheel;
 use plotters::prelude::*;
 
 use super::wheels::WheelResult;
+// The font `omni plot` bundles (DejaVu Sans): plotters is built with `ab_glyph`, under which
+// every backend, SVG too, measures text with a registered font.
+use crate::plot::register_font;
 
 const SIZE: (u32, u32) = (1000, 800);
 
 const FONT: &str = "sans-serif";
-
-/// The font `omni plot` bundles (DejaVu Sans, `assets/`): the omni crate builds plotters with
-/// `ab_glyph`, under which every backend, SVG too, measures text with a registered font.
-static FONT_TTF: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
-
-fn register_font() -> Result<()> {
-    static REGISTERED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    let ok = *REGISTERED
-        .get_or_init(|| plotters::style::register_font(FONT, FontStyle::Normal, FONT_TTF).is_ok());
-    anyhow::ensure!(ok, "the bundled font assets/DejaVuSans.ttf is not a valid TrueType font");
-    Ok(())
-}
 
 fn err(e: impl std::fmt::Display) -> anyhow::Error {
     anyhow!("cannot draw the calibration figure: {e}")
