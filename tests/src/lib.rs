@@ -28,7 +28,14 @@ pub fn omni_bin() -> &'static Path {
     BIN.get_or_init(|| {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let out = Command::new(cargo)
-            .args(["build", "-p", "omni", "--bin", "omni", "--message-format=json-render-diagnostics"])
+            .args([
+                "build",
+                "-p",
+                "omni",
+                "--bin",
+                "omni",
+                "--message-format=json-render-diagnostics",
+            ])
             .current_dir(workspace())
             .stderr(Stdio::inherit())
             .output()
@@ -141,7 +148,11 @@ pub fn spawn(name: &str, args: &[&str], env: &[(&str, &str)]) -> Proc {
     let dir = workspace().join("target").join("omni-tests");
     std::fs::create_dir_all(&dir).expect("cannot create target/omni-tests");
     static N: AtomicU32 = AtomicU32::new(0);
-    let log = dir.join(format!("{}-{}-{name}.log", std::process::id(), N.fetch_add(1, Ordering::Relaxed)));
+    let log = dir.join(format!(
+        "{}-{}-{name}.log",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    ));
     let file = File::create(&log).expect("cannot create a log file");
     let err = file.try_clone().expect("cannot clone the log file");
     let mut cmd = Command::new(omni_bin());

@@ -431,7 +431,12 @@ fn strangers_and_planners_cannot_move_the_robot(test: &str, tls: bool) {
     assert!(status.success(), "omni drive as planner: {status}");
     let records = d.emulator.records();
     let moved: Vec<&MotorRecord> = records.iter().filter(|r| r.duty != 0).collect();
-    assert!(moved.is_empty(), "the planner's twists moved a motor: {moved:?}");
+    assert!(
+        moved.is_empty(),
+        "the planner's twists moved a motor: {} nonzero frames, first {:?}",
+        moved.len(),
+        moved.first()
+    );
     assert!(records.len() >= 8, "the bridge wrote too little to tell: {records:?}");
 
     let status = d.drive("operator", &["--vx", "0.2", "--duration", "1", "--wait", "10"]);

@@ -44,7 +44,8 @@ pub async fn run(node: &Node, params: ControllerParams) -> Result<()> {
         let out = controller.step(clock.now_s());
         // Holding still, there is no hurry: a slower keepalive still beats the bridge's
         // deadman, and a new pose or goal steps at once anyway.
-        next_tick = Instant::now() + if out.twist.is_zero() { IDLE_PERIOD.max(period) } else { period };
+        next_tick =
+            Instant::now() + if out.twist.is_zero() { IDLE_PERIOD.max(period) } else { period };
         twists.put(TwistCmd { header: Header::default(), twist: out.twist }).await?;
         statuses.put(out.status).await?;
         if out.status.hold != last_hold {

@@ -25,7 +25,10 @@ pub async fn run(node: &Node, mut estimator: Estimator) -> Result<()> {
         let pose = estimator.on_wheels(&sample.msg, stamp_s);
         if estimator.rebaselines() != rebaselines {
             rebaselines = estimator.rebaselines();
-            warn!(rebaselines, "wheel state interval out of range: re-baselined (sender restarted or samples lost)");
+            warn!(
+                rebaselines,
+                "wheel state interval out of range: re-baselined (sender restarted or samples lost)"
+            );
         }
         poses.put(pose).await?;
     }

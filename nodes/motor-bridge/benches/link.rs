@@ -193,6 +193,31 @@ fn spin_until(t: Instant) {
     }
 }
 
+/// Puts at a fixed period; when this process was descheduled and is late by more than a
+/// period, it starts again from now rather than catching up with a burst (a burst would
+/// measure Zenoh's batching, and the bridge rightly writes only the newest of a burst).
+struct Schedule {
+    next: Instant,
+    period: Duration,
+    behind: u32,
+}
+
+impl Schedule {
+    fn new(period: Duration) -> Self {
+        Self { next: Instant::now() + Duration::from_millis(10), period, behind: 0 }
+    }
+
+    fn wait(&mut self) {
+        spin_until(self.next);
+        let now = Instant::now();
+        if now > self.next + self.period {
+            self.behind += 1;
+            self.next = now;
+        }
+        self.next += self.period;
+    }
+}
+
 fn parent() -> anyhow::Result<()> {
     let robot = format!("bench-{}", std::process::id());
     let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
@@ -257,32 +282,21 @@ fn parent() -> anyhow::Result<()> {
     // 1. Latency.
     let (from_a, from_b) = (emu_a.records().len(), emu_b.records().len());
     let (mut twist_puts, mut ping_puts) = (Vec::new(), Vec::new());
-    let t0 = Instant::now() + Duration::from_millis(10);
+    let mut clock = Schedule::new(Duration::from_micros(2500));
     for k in 0..LATENCY_SAMPLES {
         let d = 10 + (k % 200) as i16;
-        let at = t0 + Duration::from_micros(5000 * k as u64);
-        spin_until(at);
+        clock.wait();
         twist_puts.push((Instant::now(), d));
         put_twist(d)?;
-        spin_until(at + Duration::from_micros(2500));
+        clock.wait();
         ping_puts.push((Instant::now(), d));
         put_ping(d)?;
     }
-    let settle = Instant::now() + Duration::from_millis(200);
-    spin_until(settle);
+    spin_until(Instant::now() + Duration::from_millis(200));
+    println!("(publisher fell behind its schedule {} times on this machine)", clock.behind);
     let got_a = updates(&emu_a.records()[from_a..], Duration::ZERO);
     let got_b = updates(&emu_b.records()[from_b..], Duration::ZERO);
     println!("\nlatency, put -> all four frames on the pty (idle link, {LATENCY_SAMPLES} each):");
-    if std::env::var_os("BENCH_DEBUG").is_some() {
-        for (k, &(t, d)) in twist_puts.iter().enumerate().take(400) {
-            let near: Vec<(i16, i64)> = got_a
-                .iter()
-                .filter(|u| u.end >= t - Duration::from_millis(10) && u.end <= t + Duration::from_millis(20))
-                .map(|u| (u.duty, (u.end - t0).as_micros() as i64))
-                .collect();
-            println!("{k} d={d} t={} {near:?}", (t - t0).as_micros());
-        }
-    }
     let (lat_a, lost_a) = latencies(&twist_puts, &got_a);
     let (lat_b, lost_b) = latencies(&ping_puts, &got_b);
     let (a50, a99) = summary("omni: TwistCmd -> bridge -> pty", lat_a);
@@ -298,13 +312,15 @@ fn parent() -> anyhow::Result<()> {
     let from = emu_a.records().len();
     let n = (FLOOD_HZ * FLOOD_S) as usize;
     let mut puts: Vec<(Instant, i16)> = Vec::with_capacity(n);
-    let t0 = Instant::now() + Duration::from_millis(10);
+    let mut clock = Schedule::new(Duration::from_secs_f64(1.0 / FLOOD_HZ));
+    let t0 = clock.next;
     for i in 0..n {
         let d = 10 + (i % 241) as i16;
-        spin_until(t0 + Duration::from_secs_f64(i as f64 / FLOOD_HZ));
+        clock.wait();
         puts.push((Instant::now(), d));
         put_twist(d)?;
     }
+    println!("(publisher fell behind its schedule {} times on this machine)", clock.behind);
     let flood_end = Instant::now();
     // Let the last updates drain through the emulated line.
     spin_until(flood_end + Duration::from_millis(100));

@@ -163,7 +163,11 @@ fn child_logs(verbose: bool) -> mpsc::UnboundedSender<String> {
     let (tx, mut rx) = mpsc::unbounded_channel::<String>();
     tokio::spawn(async move {
         while let Some(line) = rx.recv().await {
-            if verbose || line.contains("WARN") || line.contains("ERROR") || line.contains("] error:") {
+            if verbose
+                || line.contains("WARN")
+                || line.contains("ERROR")
+                || line.contains("] error:")
+            {
                 eprintln!("{line}");
             }
         }
@@ -191,7 +195,11 @@ struct Watch {
 }
 
 impl Watch {
-    fn new(goals: Vec<(Pose2, omni_protocol::Tolerance)>, total: Option<u64>, started: Instant) -> Self {
+    fn new(
+        goals: Vec<(Pose2, omni_protocol::Tolerance)>,
+        total: Option<u64>,
+        started: Instant,
+    ) -> Self {
         Self {
             goals,
             total,
@@ -225,7 +233,8 @@ impl Watch {
             .await
             .map_err(|e| anyhow::anyhow!("cannot declare liveliness: {e}"))?;
         let tty = std::io::stdout().is_terminal() && !json;
-        let mut refresh = tokio::time::interval(Duration::from_millis(if tty { 100 } else { 2000 }));
+        let mut refresh =
+            tokio::time::interval(Duration::from_millis(if tty { 100 } else { 2000 }));
         let deadline = tokio::time::Instant::now() + timeout;
         while !self.done {
             tokio::select! {
@@ -402,14 +411,21 @@ async fn print_stats(pids: &[(String, u32)], idle_s: f64) {
     tokio::time::sleep(Duration::from_secs_f64(idle_s)).await;
     // SAFETY: sysconf has no preconditions.
     let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
-    println!("{:<12} {:>8} {:>12} {:>12} {:>10}", "process", "pid", "rss MB", "peak MB", "idle CPU");
+    println!(
+        "{:<12} {:>8} {:>12} {:>12} {:>10}",
+        "process", "pid", "rss MB", "peak MB", "idle CPU"
+    );
     for ((name, pid), before) in pids.iter().zip(before) {
         let (rss, peak) = memory_kb(*pid).unwrap_or((0, 0));
         let cpu = match (before, cpu_ticks(*pid)) {
             (Some(a), Some(b)) => format!("{:.2} %", (b - a) as f64 / hz / idle_s * 100.0),
             _ => "-".into(),
         };
-        println!("{name:<12} {pid:>8} {:>12.1} {:>12.1} {cpu:>10}", rss as f64 / 1024.0, peak as f64 / 1024.0);
+        println!(
+            "{name:<12} {pid:>8} {:>12.1} {:>12.1} {cpu:>10}",
+            rss as f64 / 1024.0,
+            peak as f64 / 1024.0
+        );
     }
 }
 

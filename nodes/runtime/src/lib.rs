@@ -45,6 +45,5 @@ pub fn block_on<F: std::future::Future>(fut: F) -> anyhow::Result<F::Output> {
 /// `ZENOH_RUNTIME` yourself to override.
 pub mod zenoh_runtime_env {
     pub const NAME: &str = "ZENOH_RUNTIME";
-    pub const LEAN: &str =
-        "(rx: (handover: app), acc: (handover: app), net: (handover: app), app: (worker_threads: 1))";
+    pub const LEAN: &str = "(rx: (handover: app), acc: (handover: app), net: (handover: app), app: (worker_threads: 1))";
 }

@@ -18,7 +18,12 @@ use crate::SimulatorCore;
 /// Refused twists are logged at most this often.
 const WARN_EVERY: Duration = Duration::from_secs(2);
 
-pub async fn run(node: &Node, mut core: SimulatorCore, rate_hz: f64, idle_rate_hz: f64) -> Result<()> {
+pub async fn run(
+    node: &Node,
+    mut core: SimulatorCore,
+    rate_hz: f64,
+    idle_rate_hz: f64,
+) -> Result<()> {
     let mut twists = node.latest::<TwistCmd>().await?;
     let mut estops = node.subscriber::<EStop>().await?;
     let wheels = node.publisher::<WheelState>().await?;
