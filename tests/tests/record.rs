@@ -622,8 +622,8 @@ fn bad_files_and_flags_exit_2() {
 }
 
 /// Poses of `key` in `path` by header seq, once the estimator is done: the pose for the last
-/// wheel state (seq `last`) is in, or the count has not grown for a second (the estimator's
-/// omni-runtime publisher drops under congestion, so the last one may never come).
+/// wheel state (seq `last`) is in, or the count has not grown for a second (so a failure shows
+/// what is missing instead of timing out).
 fn settled_poses(path: &Path, key: &str, last: u64) -> BTreeMap<u64, PoseEstimate> {
     let deadline = std::time::Instant::now() + WAIT;
     let mut seen = (0usize, std::time::Instant::now());
@@ -667,7 +667,7 @@ fn replay_into_a_fresh_estimator_reproduces_the_poses() {
         let node = Node::start("test-wheels", &stack.client_args()).await.expect("session");
         node.wait_for(&["estimator", "record"], WAIT).await.expect("estimator and recorder alive");
         let mut wheel_pub = Sender::<WheelState>::new(&node, Topic::StateWheels).await;
-        // 100 Hz, a gentle pace: the estimator's own publisher drops under congestion.
+        // 100 Hz, a robot's pace.
         let mut tick = tokio::time::interval(Duration::from_millis(10));
         for i in 0..n {
             tick.tick().await;
@@ -734,9 +734,10 @@ fn replay_into_a_fresh_estimator_reproduces_the_poses() {
     let replayed = settled_poses(&second, &format!("omni/{fresh}/state/pose"), n - 1);
 
     let common: Vec<u64> = recorded.keys().filter(|s| replayed.contains_key(s)).copied().collect();
+    // The estimator's state publisher blocks rather than drops: every pose is there, twice.
     assert!(
-        common.len() as u64 >= n * 8 / 10,
-        "too few poses to compare: recorded {}, replayed {}, common {} of {n}",
+        common.len() as u64 == n,
+        "poses missing: recorded {}, replayed {}, common {} of {n}",
         recorded.len(),
         replayed.len(),
         common.len()

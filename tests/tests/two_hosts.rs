@@ -130,11 +130,18 @@ struct Deployment {
     etc: EtcOmni,
     hosts: TwoHosts,
     tls: bool,
+    /// One deployment at a time: each is a dozen processes, and the deadman bound is measured
+    /// to the millisecond, so they must not starve each other of the two cores.
+    _serial: std::sync::MutexGuard<'static, ()>,
 }
+
+static ONE_DEPLOYMENT_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 impl Deployment {
     /// `None` (after saying why) when this machine cannot run it.
     fn new(test: &str, tls: bool) -> Option<Deployment> {
+        // A test that failed while holding the lock must not fail the others as well.
+        let serial = ONE_DEPLOYMENT_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
         let hosts = two_hosts(test)?;
         let etc = EtcOmni::new(if tls { "tls" } else { "plain" });
         if tls && let Err(why) = etc.make_certs(&[ROBOT_IP]) {
@@ -142,7 +149,7 @@ impl Deployment {
             return None;
         }
         let emulator = Emulator::start(EmulatorConfig::default()).expect("the MegaPi emulator");
-        Some(Deployment { procs: Vec::new(), emulator, etc, hosts, tls })
+        Some(Deployment { procs: Vec::new(), emulator, etc, hosts, tls, _serial: serial })
     }
 
     /// Where the laptop reaches the robot's router.

@@ -138,9 +138,17 @@ impl SerialBridge {
         self.input(|core, t| core.on_wheel_duty(wheel, duty, t), received).unwrap_or(Ok(()))
     }
 
-    /// Engage or release the e-stop.
-    pub fn estop(&self, engaged: bool, reason: &str, received: Instant) {
-        self.input(|core, _| core.on_estop(engaged, reason), received);
+    /// Engage or release the e-stop; whether that changed anything (repeats do not).
+    pub fn estop(&self, engaged: bool, reason: &str, received: Instant) -> bool {
+        self.input(
+            |core, _| {
+                let was = core.estop_engaged();
+                core.on_estop(engaged, reason);
+                was != engaged
+            },
+            received,
+        )
+        .unwrap_or(false)
     }
 
     fn input<R>(&self, f: impl FnOnce(&mut BridgeCore, f64) -> R, received: Instant) -> Option<R> {

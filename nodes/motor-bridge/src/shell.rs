@@ -142,12 +142,16 @@ pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
                 let received = Instant::now();
                 match decode_sample::<EStop>(&sample) {
                     Ok(e) => {
-                        if e.engaged {
+                        if !bridge.estop(e.engaged, &e.reason, received) {
+                            // A repeat: senders send several, it latches.
+                        } else if e.engaged {
                             warn!(reason = %e.reason, "E-STOP engaged: motors zeroed until released");
                         } else {
-                            info!(reason = %e.reason, "e-stop released (motors stay at zero until the next command)");
+                            info!(
+                                reason = %e.reason,
+                                "e-stop released (motors stay at zero until the next command)"
+                            );
                         }
-                        bridge.estop(e.engaged, &e.reason, received);
                     }
                     Err(e) => {
                         if let Some(n) = bad.check() {

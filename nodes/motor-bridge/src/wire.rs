@@ -448,7 +448,10 @@ mod tests {
 
     #[test]
     fn motor_frames_byte_for_byte() {
-        let table: [(u8, i16, &str); 8] = [
+        let table: [(u8, i16, &str); 10] = [
+            // MEGAPI.md: the seed robot straight ahead.
+            (3, -46, "ff 55 06 00 02 0a 03 d2 ff"),
+            (2, 46, "ff 55 06 00 02 0a 02 2e 00"),
             (2, 50, "ff 55 06 00 02 0a 02 32 00"),
             (11, -50, "ff 55 06 00 02 0a 0b ce ff"),
             (3, 0, "ff 55 06 00 02 0a 03 00 00"),

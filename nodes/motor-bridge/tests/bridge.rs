@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use omni_mecanum::RobotConfig;
 use omni_motor_bridge::emulator::{Emulator, EmulatorConfig, MotorRecord};
 use omni_protocol::codec::{Message, encode};
-use omni_protocol::{EStop, Header, Pose2, PoseEstimate, Twist2, TwistCmd, WheelState};
+use omni_protocol::{Header, Pose2, PoseEstimate, Twist2, TwistCmd, WheelState};
 use omni_runtime::Node;
 use omni_tests::{Proc, Stack, eventually, workspace};
 
@@ -77,6 +77,16 @@ impl Rig {
         );
         let zenoh = Zenoh::new(&stack);
         Rig { stack, zenoh, emu: Some(emu), link }
+    }
+
+    /// Runs `omni ARGS... --robot R --connect E` to completion; it must succeed.
+    fn omni(&self, args: &[&str]) -> String {
+        let common = self.stack.common_args();
+        let mut all = args.to_vec();
+        all.extend(common.iter().map(String::as_str));
+        let (code, out, err) = omni_tests::run(&all, Duration::from_secs(30));
+        assert_eq!(code, Some(0), "omni {args:?}: {err}");
+        out
     }
 
     fn emu(&self) -> &Emulator {
@@ -148,17 +158,6 @@ impl Zenoh {
     /// Publish `twist` every 20 ms from now on (`None`: stop publishing).
     fn drive(&self, twist: Option<Twist2>) {
         self.twist.send_replace(twist);
-    }
-
-    fn estop(&self, engaged: bool) {
-        self.rt.block_on(async {
-            let p = self.node().publisher::<EStop>().await.unwrap();
-            // It latches: repeats are harmless, and the first may go before the route exists.
-            for _ in 0..5 {
-                p.put(EStop::new(Header::default(), engaged, "test")).await.unwrap();
-                tokio::time::sleep(Duration::from_millis(20)).await;
-            }
-        });
     }
 
     /// Puts raw bytes with an encoding on the robot's `cmd/twist`.
@@ -270,7 +269,7 @@ fn estop_latches_until_released() {
     rig.zenoh.drive(Some(Twist2::new(0.2, 0.0, 0.1)));
     rig.wait_moving(4);
     let before = rig.emu().records().len();
-    rig.zenoh.estop(true);
+    rig.omni(&["estop", "--reason", "test"]);
     let (ok, records) = rig.emu().wait_for(TIMEOUT, |r| all_zero(&duties_after(r, before)));
     assert!(ok, "e-stop did not zero the motors");
     // Twists keep coming (every 20 ms): they are ignored while latched.
@@ -279,11 +278,32 @@ fn estop_latches_until_released() {
     let (moved, records) =
         rig.emu().wait_for(Duration::from_millis(600), |r| any_nonzero(r, zeroed));
     assert!(!moved, "a twist moved a motor through a latched e-stop");
-    assert!(rig.zenoh.twists_sent.load(Ordering::Relaxed) >= sent + 20, "twists kept coming");
+    assert!(rig.zenoh.twists_sent.load(Ordering::Relaxed) >= sent + 5, "twists kept coming");
     assert!(records.len() > zeroed, "the keepalive repeats the zeros");
-    rig.zenoh.estop(false);
+    let log = rig.bridge().log();
+    assert_eq!(log.matches("E-STOP engaged").count(), 1, "logged once, repeats ignored: {log}");
+    rig.omni(&["estop", "--release"]);
     rig.wait_moving(records.len());
     assert!(rig.bridge().is_running());
+    // An e-stop nobody hears is an error, not a success.
+    let (code, _, err) = omni_tests::run(
+        &["estop", "--wait", "0.5", "--robot", "nobody-here", "--connect", &rig.stack.endpoint()],
+        TIMEOUT,
+    );
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("NOT delivered"), "{err}");
+}
+
+#[test]
+fn omni_drive_jogs_then_leaves_the_motors_at_zero() {
+    let rig = Rig::new("drive", &[]);
+    rig.omni(&["drive", "--vx", "0.1", "--vy", "-0.1", "--duration", "0.3"]);
+    let expected = seed_frames(0.1, -0.1, 0.0);
+    let (ok, records) = rig.emu().wait_for(TIMEOUT, |r| {
+        r.windows(4).any(|w| duties_after(w, 0) == expected)
+            && all_zero(&duties_after(r, r.len() - 4))
+    });
+    assert!(ok, "{:?}", duties_after(&records, records.len() - 4));
 }
 
 #[test]

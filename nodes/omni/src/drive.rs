@@ -244,14 +244,14 @@ mod tests {
         let parse = |extra: &[&str]| {
             let mut argv = vec!["omni"];
             argv.extend_from_slice(extra);
-            Cli::parse_from(argv).args
+            Cli::try_parse_from(argv).unwrap().args
         };
         assert!(parse(&["--vx", "-0.2", "--wz", "0.5"]).check().is_ok());
         for bad in [
             &["--vx", "nan"][..],
             &["--wz", "inf"],
             &["--rate", "1"],
-            &["--duration", "-1"],
+            &["--duration=-1"],
             &["--wait", "1e9"],
         ] {
             assert!(parse(bad).check().is_err(), "{bad:?}");

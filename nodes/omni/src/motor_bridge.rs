@@ -102,7 +102,7 @@ mod tests {
     fn parse(extra: &[&str]) -> Args {
         let mut argv = vec!["omni"];
         argv.extend_from_slice(extra);
-        Cli::parse_from(argv).args
+        Cli::try_parse_from(argv).unwrap().args
     }
 
     #[test]
@@ -119,7 +119,7 @@ mod tests {
         for bad in [
             &["--baud", "0"][..],
             &["--settle-s", "nan"],
-            &["--settle-s", "-1"],
+            &["--settle-s=-1"],
             &["--keepalive-ms", "999999"],
             &["--state-period-ms", "0"],
         ] {

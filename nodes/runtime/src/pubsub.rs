@@ -8,10 +8,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Result, anyhow};
 use omni_protocol::codec::{DecodeError, Message, decode, encode};
-use omni_protocol::{Header, Key};
+use omni_protocol::{Header, Key, Topic};
 use tokio::sync::{mpsc, watch};
 use tracing::{info, warn};
 use zenoh::bytes::Encoding;
+use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 
 use crate::clock::Clock;
@@ -32,6 +33,7 @@ impl<T: Message> Publisher<T> {
             .encoding(Encoding::from(T::ENCODING))
             // Commands and states are tiny and time-critical: never batch them.
             .express(true)
+            .congestion_control(congestion_control(key.topic))
             .await
             .map_err(|e| anyhow!("cannot declare publisher on {key}: {e}"))?;
         Ok(Self { inner, key, seq: AtomicU64::new(0), clock, _type: PhantomData })
@@ -53,6 +55,17 @@ impl<T: Message> Publisher<T> {
 
     fn next_header(&self) -> Header {
         Header { seq: self.seq.fetch_add(1, Ordering::Relaxed), stamp_ns: self.clock.stamp_ns() }
+    }
+}
+
+/// What a publisher does when the link is congested. Streams of "the newest value" commands
+/// drop (the next one supersedes it, and the deadman covers a gap); everything a consumer must
+/// see in full blocks: the estimator integrates every wheel state, the planner must see
+/// `Reached`, and an e-stop is never lost.
+pub fn congestion_control(topic: Topic) -> CongestionControl {
+    match topic {
+        Topic::CmdTwist | Topic::CmdWheelDuty => CongestionControl::Drop,
+        _ => CongestionControl::Block,
     }
 }
 
