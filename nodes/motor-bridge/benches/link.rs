@@ -74,6 +74,8 @@ fn child() -> anyhow::Result<()> {
     let endpoint = env("BENCH_ENDPOINT")?;
     let port_a = PathBuf::from(env("BENCH_PORT_A")?);
     let port_b = env("BENCH_PORT_B")?;
+    let max_queued_s = wire::link_time_s(wire::UPDATE_LEN, wire::DEFAULT_BAUD)
+        * env("BENCH_MAX_QUEUED_UPDATES")?.parse::<f64>()?;
     omni_runtime::block_on(async move {
         let common = CommonArgs {
             robot: RobotName::new(&robot)?,
@@ -99,7 +101,7 @@ fn child() -> anyhow::Result<()> {
         let setup = BridgeSetup {
             port: port_a,
             robot: RobotConfig::seed(),
-            config: BridgeConfig { settle_s: 0.0, ..BridgeConfig::default() },
+            config: BridgeConfig { settle_s: 0.0, max_queued_s, ..BridgeConfig::default() },
             allow_calibration: false,
         };
         omni_motor_bridge::shell::run(&node, setup).await?;
@@ -219,6 +221,15 @@ impl Schedule {
 }
 
 fn parent() -> anyhow::Result<()> {
+    // The bridge's pacing threshold, in updates (its default is 0.5); BENCH_MAX_QUEUED_UPDATES
+    // tries another.
+    let max_queued_updates: f64 = match std::env::var("BENCH_MAX_QUEUED_UPDATES") {
+        Ok(v) => v.parse()?,
+        Err(_) => {
+            BridgeConfig::default().max_queued_s
+                / wire::link_time_s(wire::UPDATE_LEN, wire::DEFAULT_BAUD)
+        }
+    };
     let robot = format!("bench-{}", std::process::id());
     let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
@@ -241,6 +252,7 @@ fn parent() -> anyhow::Result<()> {
             .env("BENCH_ENDPOINT", &endpoint)
             .env("BENCH_PORT_A", emu_a.slave_path())
             .env("BENCH_PORT_B", emu_b.slave_path())
+            .env("BENCH_MAX_QUEUED_UPDATES", max_queued_updates.to_string())
             .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".into()))
             .stdin(Stdio::null())
             .spawn()?,
@@ -330,8 +342,9 @@ fn parent() -> anyhow::Result<()> {
         got.iter().filter(|u| u.start >= w0 && u.end <= flood_end).collect();
     let window_s = (flood_end - w0).as_secs_f64();
     let capacity = window_s / period;
+    println!("\npacing threshold: {max_queued_updates} update(s) queued ahead");
     println!(
-        "\nflood: {FLOOD_HZ} Hz twists for {FLOOD_S} s, emulated {baud}-baud link ({:.1} updates/s max):",
+        "flood: {FLOOD_HZ} Hz twists for {FLOOD_S} s, emulated {baud}-baud link ({:.1} updates/s max):",
         1.0 / period
     );
     println!(
@@ -348,10 +361,23 @@ fn parent() -> anyhow::Result<()> {
         };
         carried.push((i, u));
     }
+    // Where the line idled: the bridge was late (this machine's scheduling) or had nothing new.
+    let gaps: Vec<f64> = in_window
+        .windows(2)
+        .map(|w| w[1].start.saturating_duration_since(w[0].end).as_secs_f64())
+        .filter(|&g| g > 1e-5)
+        .collect();
+    println!(
+        "line idle between updates: {} gaps, {:.1} ms in all ({:.1} % of the window), longest {:.1} ms",
+        gaps.len(),
+        gaps.iter().sum::<f64>() * 1e3,
+        100.0 * gaps.iter().sum::<f64>() / window_s,
+        gaps.iter().cloned().fold(0.0, f64::max) * 1e3
+    );
     let backlog = carried.windows(2).filter(|w| w[1].0 <= w[0].0).count();
     // A twist put more than (p99 hop latency) before the update's earliest possible write
     // (its start less the longest the pacing lets an update wait) was available to the bridge.
-    let max_wait = BridgeConfig::default().max_queued_s;
+    let max_wait = max_queued_updates * period;
     let hop = Duration::from_secs_f64(a99);
     let stale = carried
         .iter()

@@ -365,8 +365,9 @@ fn serve(
     let mut buf = [0u8; 256];
     let mut line_free_at = Instant::now();
     // Bytes found waiting are taken to have followed the previous ones back to back, unless
-    // that would date them more than this before they were read (the thread was descheduled).
-    let line_lag = Duration::from_millis(20);
+    // that would date them more than this before they were read (the thread was descheduled
+    // while the line had in fact gone idle; a real line never stalls, this thread may).
+    let line_lag = Duration::from_millis(100);
     while !shared.stop.load(Ordering::Relaxed) {
         let baud = shared.link_baud.load(Ordering::Relaxed);
         let byte_time = (baud > 0).then(|| Duration::from_secs_f64(wire::link_time_s(1, baud)));

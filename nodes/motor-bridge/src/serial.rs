@@ -182,7 +182,7 @@ impl SerialBridge {
                     // Twice: should the port hold half a frame, the firmware swallows the first
                     // zero frame into it (see wire::FirmwareParser); the rest are obeyed.
                     let zeros = [self.shared.zeros.as_slice(), &self.shared.zeros].concat();
-                    match open.port.write_all(&zeros).and_then(|()| open.port.flush()) {
+                    match guarded_write(&mut open.port, &zeros).and_then(|()| open.port.flush()) {
                         Ok(()) => info!(why, "motors zeroed, port closed"),
                         Err(e) => warn!(why, "could not zero the motors on the way out: {e}"),
                     }
@@ -239,7 +239,7 @@ fn service(shared: &Arc<Shared>, inner: &mut Inner) {
         }
         if let Some(update) = step.write {
             let Some(open) = inner.port.as_mut() else { return };
-            match open.port.write_all(&update.bytes) {
+            match guarded_write(&mut open.port, &update.bytes) {
                 Ok(()) => {
                     shared.stats.updates_written.fetch_add(1, Ordering::Relaxed);
                     shared
@@ -376,6 +376,19 @@ fn on_board_event(shared: &Shared, event: BoardEvent) {
     }
 }
 
+/// Every write to a port holds this; the panic hook takes it for good, so that nothing is
+/// written after its zeros (the other threads run on while the panic is reported).
+static PORT_WRITE: Mutex<()> = Mutex::new(());
+
+fn guarded_write(port: &mut TTYPort, bytes: &[u8]) -> std::io::Result<()> {
+    let _guard = PORT_WRITE.lock().unwrap_or_else(|p| p.into_inner());
+    port.write_all(bytes)
+}
+
+/// The panic hook waits at most this long for a write in progress (a panic inside a write
+/// would hold the lock forever).
+const PANIC_LOCK_WAIT: Duration = Duration::from_millis(100);
+
 /// A duplicate of the open port's descriptor, for the panic hook (-1: none).
 static PANIC_FD: AtomicI32 = AtomicI32::new(-1);
 static PANIC_ZEROS: OnceLock<Vec<u8>> = OnceLock::new();
@@ -406,6 +419,19 @@ pub fn install_panic_hook() {
     ONCE.call_once(|| {
         let previous = std::panic::take_hook();
         std::panic::set_hook(Box::new(move |info| {
+            // Stop every other writer first, for good: the process ends below.
+            let deadline = Instant::now() + PANIC_LOCK_WAIT;
+            let guard = loop {
+                match PORT_WRITE.try_lock() {
+                    Ok(g) => break Some(g),
+                    Err(std::sync::TryLockError::Poisoned(p)) => break Some(p.into_inner()),
+                    Err(std::sync::TryLockError::WouldBlock) if Instant::now() < deadline => {
+                        std::thread::sleep(Duration::from_millis(1));
+                    }
+                    Err(std::sync::TryLockError::WouldBlock) => break None,
+                }
+            };
+            std::mem::forget(guard);
             let fd = PANIC_FD.load(Ordering::SeqCst);
             if fd >= 0
                 && let Some(zeros) = PANIC_ZEROS.get()
@@ -495,7 +521,8 @@ mod tests {
         assert!(matches!(bridge.link(), LinkState::Down { .. }));
         let second = Emulator::start(config).unwrap();
         let deadline = Instant::now() + TIMEOUT;
-        while !second.records().iter().any(|m| m.duty == 46) && Instant::now() < deadline {
+        let driving = |r: &[MotorRecord]| r.len() >= 8 && r.iter().any(|m| m.duty == 46);
+        while !driving(&second.records()) && Instant::now() < deadline {
             keep(&bridge);
             second.wait_for(Duration::from_millis(20), |r| !r.is_empty());
         }

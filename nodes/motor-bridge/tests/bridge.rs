@@ -314,6 +314,8 @@ fn sigterm_leaves_zeros_last_on_the_wire() {
     rig.bridge().signal(libc::SIGTERM);
     let status = rig.bridge().wait_exit(TIMEOUT).expect("the bridge did not stop on SIGTERM");
     assert!(status.success(), "{status}\n{}", rig.bridge().log());
+    // Once the board has seen the port close it has read everything written before.
+    assert!(rig.emu().wait_for_close(TIMEOUT));
     let records = rig.emu().records();
     let n = records.len();
     let last: Vec<(u8, i16)> = records[n - 4..].iter().map(|r| (r.port, r.duty)).collect();

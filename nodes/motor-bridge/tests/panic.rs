@@ -32,6 +32,18 @@ fn child(port: &str) -> ! {
         bridge.twist(Twist2::new(0.3, 0.0, 0.0), Instant::now()).unwrap();
         std::thread::sleep(Duration::from_millis(10));
     }
+    // Commands keep coming while the panic is reported: none may reach the wire after the
+    // hook's zeros.
+    let bridge = std::sync::Arc::new(bridge);
+    let spammer = bridge.clone();
+    std::thread::spawn(move || {
+        for i in 0.. {
+            let _ = spammer
+                .twist(Twist2::new(0.1 + f64::from(i % 10) * 0.01, 0.0, 0.0), Instant::now());
+            std::thread::sleep(Duration::from_micros(500));
+        }
+    });
+    std::thread::sleep(Duration::from_millis(20));
     let _ = std::thread::spawn(|| panic!("a bug in the bridge")).join();
     unreachable!("the panic hook ends the process");
 }

@@ -13,7 +13,7 @@ use crate::{BadInput, configs};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The MegaPi's serial device (or a `omni megapi-emulator` pty). If it is missing or goes
+    /// The MegaPi's serial device (or an `omni megapi-emulator` pty). If it is missing or goes
     /// away the bridge keeps retrying; it never moves a motor before zeroing them.
     #[arg(long, value_name = "DEVICE", default_value = "/dev/ttyUSB0")]
     pub port: PathBuf,

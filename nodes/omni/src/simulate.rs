@@ -235,9 +235,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         w.flush().with_context(|| format!("writing {}", path.display()))?;
     }
     if let Some(path) = &args.plot {
-        let name = Path::new(&prepared.course_origin)
+        // A built-in course's origin is `<built-in configs/...>`: title it by the file name.
+        let origin = prepared.course_origin.trim_start_matches("<built-in ").trim_end_matches('>');
+        let name = Path::new(origin)
             .file_name()
-            .map_or_else(|| prepared.course_origin.clone(), |n| n.to_string_lossy().into_owned());
+            .map_or_else(|| origin.to_owned(), |n| n.to_string_lossy().into_owned());
         let title = format!("omni simulate: {name}");
         plot::write_trajectory(path, &TrajectoryPlot { title, samples, waypoints })?;
     }

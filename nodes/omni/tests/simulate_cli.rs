@@ -95,7 +95,7 @@ fn the_table_has_a_row_per_waypoint_and_defaults_work_anywhere() {
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", stderr(&out));
-    assert!(stdout(&out).contains("<built-in seed-sim.toml>"));
+    assert!(stdout(&out).contains("<built-in configs/courses/seed-sim.toml>"), "{}", stdout(&out));
     let _ = std::fs::remove_dir_all(&elsewhere);
 }
 
