@@ -27,15 +27,12 @@ pub fn omni_bin() -> &'static Path {
     static BIN: OnceLock<PathBuf> = OnceLock::new();
     BIN.get_or_init(|| {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        // The same selection as `cargo test --workspace` (every package, with its tests): the
+        // same feature unification, so under that command this is a no-op instead of a second
+        // build of Zenoh with other features.
         let out = Command::new(cargo)
-            .args([
-                "build",
-                "-p",
-                "omni",
-                "--bin",
-                "omni",
-                "--message-format=json-render-diagnostics",
-            ])
+            .args(["build", "--workspace", "--bins", "--tests", "--examples"])
+            .arg("--message-format=json-render-diagnostics")
             .current_dir(workspace())
             .stderr(Stdio::inherit())
             .output()
@@ -45,6 +42,7 @@ pub fn omni_bin() -> &'static Path {
             .lines()
             .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
             .filter(|v| v["reason"] == "compiler-artifact" && v["target"]["name"] == "omni")
+            .filter(|v| v["profile"]["test"] == false && v["target"]["kind"][0] == "bin")
             .find_map(|v| v["executable"].as_str().map(PathBuf::from))
             .expect("cargo reported no omni executable")
     })

@@ -60,6 +60,9 @@ struct Rig {
 
 impl Rig {
     fn new(name: &str, bridge_args: &[&str]) -> Rig {
+        // Build omni first: an emulator left without a bridge for the length of a build would
+        // be a board nobody opened.
+        omni_tests::omni_bin();
         let link = link_path(name);
         let emu = emulator(&link);
         let mut stack = Stack::new(name);
