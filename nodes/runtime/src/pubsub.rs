@@ -135,6 +135,30 @@ fn accept<T: Message>(
     }
 }
 
+/// Subscribes to `key`, decoding every sample as `T` (see [`accept`]) and handing the good ones
+/// to `sink`, which says whether it could take it (a full FIFO cannot: counted as overflow).
+async fn declare_decoded<T: Message>(
+    session: &zenoh::Session,
+    key: Key,
+    sink: impl Fn(Received<T>) -> bool + Send + Sync + 'static,
+) -> Result<(zenoh::pubsub::Subscriber<()>, Arc<SubscriberStats>)> {
+    let stats = Arc::new(SubscriberStats::default());
+    let expected = Encoding::from(T::ENCODING);
+    let (s, k) = (stats.clone(), key.clone());
+    let inner = session
+        .declare_subscriber(key.to_string())
+        .callback(move |sample| {
+            if let Some(r) = accept::<T>(&sample, &expected, &k, &s)
+                && !sink(r)
+            {
+                s.overflowed.fetch_add(1, Ordering::Relaxed);
+            }
+        })
+        .await
+        .map_err(|e| anyhow!("cannot subscribe to {key}: {e}"))?;
+    Ok((inner, stats))
+}
+
 /// Every sample of `T`, in order (the estimator integrates each wheel state).
 pub struct Subscriber<T: Message> {
     rx: mpsc::Receiver<Received<T>>,
@@ -148,20 +172,7 @@ const FIFO_DEPTH: usize = 4096;
 impl<T: Message> Subscriber<T> {
     pub(crate) async fn declare(session: &zenoh::Session, key: Key) -> Result<Self> {
         let (tx, rx) = mpsc::channel(FIFO_DEPTH);
-        let stats = Arc::new(SubscriberStats::default());
-        let expected = Encoding::from(T::ENCODING);
-        let (s, k) = (stats.clone(), key.clone());
-        let inner = session
-            .declare_subscriber(key.to_string())
-            .callback(move |sample| {
-                if let Some(r) = accept::<T>(&sample, &expected, &k, &s)
-                    && tx.try_send(r).is_err()
-                {
-                    s.overflowed.fetch_add(1, Ordering::Relaxed);
-                }
-            })
-            .await
-            .map_err(|e| anyhow!("cannot subscribe to {key}: {e}"))?;
+        let (inner, stats) = declare_decoded(session, key, move |r| tx.try_send(r).is_ok()).await?;
         Ok(Self { rx, stats, _inner: inner })
     }
 
@@ -190,18 +201,11 @@ pub struct Latest<T: Message> {
 impl<T: Message> Latest<T> {
     pub(crate) async fn declare(session: &zenoh::Session, key: Key) -> Result<Self> {
         let (tx, rx) = watch::channel(None);
-        let stats = Arc::new(SubscriberStats::default());
-        let expected = Encoding::from(T::ENCODING);
-        let (s, k) = (stats.clone(), key.clone());
-        let inner = session
-            .declare_subscriber(key.to_string())
-            .callback(move |sample| {
-                if let Some(r) = accept::<T>(&sample, &expected, &k, &s) {
-                    tx.send_replace(Some(r));
-                }
-            })
-            .await
-            .map_err(|e| anyhow!("cannot subscribe to {key}: {e}"))?;
+        let (inner, stats) = declare_decoded(session, key, move |r| {
+            tx.send_replace(Some(r));
+            true
+        })
+        .await?;
         Ok(Self { rx, stats, _inner: inner })
     }
 
