@@ -143,6 +143,15 @@ impl Drop for Proc {
 
 /// Spawns `omni ARGS...` with its output in a log file.
 pub fn spawn(name: &str, args: &[&str], env: &[(&str, &str)]) -> Proc {
+    let mut cmd = Command::new(omni_bin());
+    cmd.args(args);
+    spawn_command(name, cmd, env)
+}
+
+/// Spawns any command (e.g. `ip netns exec NS omni ...`) as a [`Proc`]: its own process group,
+/// output in a log file under `target/omni-tests`, no stdin, and no Zenoh credentials inherited
+/// from whoever runs the tests.
+pub fn spawn_command(name: &str, mut cmd: Command, env: &[(&str, &str)]) -> Proc {
     let dir = workspace().join("target").join("omni-tests");
     std::fs::create_dir_all(&dir).expect("cannot create target/omni-tests");
     static N: AtomicU32 = AtomicU32::new(0);
@@ -153,19 +162,19 @@ pub fn spawn(name: &str, args: &[&str], env: &[(&str, &str)]) -> Proc {
     ));
     let file = File::create(&log).expect("cannot create a log file");
     let err = file.try_clone().expect("cannot clone the log file");
-    let mut cmd = Command::new(omni_bin());
     // Its own process group, so dropping the Proc kills everything it started.
     std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
-    cmd.args(args)
-        .current_dir(workspace())
+    cmd.current_dir(workspace())
         .stdin(Stdio::null())
         .stdout(file)
         .stderr(err)
-        .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()));
+        .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()))
+        .env_remove(omni_runtime::session::USER_ENV)
+        .env_remove(omni_runtime::session::CREDENTIALS_ENV);
     for (k, v) in env {
         cmd.env(k, v);
     }
-    let child = cmd.spawn().unwrap_or_else(|e| panic!("cannot spawn omni {args:?}: {e}"));
+    let child = cmd.spawn().unwrap_or_else(|e| panic!("cannot spawn {name}: {e}"));
     Proc { name: name.to_owned(), child, log }
 }
 

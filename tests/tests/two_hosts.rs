@@ -18,7 +18,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use deploy::{EtcOmni, skip};
-use hosts::{Host, NsProc, ROBOT_IP, TwoHosts};
+use hosts::{Host, NsProc, ProbeLines, ROBOT_IP, TwoHosts};
 use omni_motor_bridge::{Emulator, EmulatorConfig, MotorRecord};
 
 /// The router's port on the robot (each test has namespaces of its own: no port is shared).

@@ -206,30 +206,21 @@ impl Emulator {
 
     /// Waits until the port has been closed (the emulator noticed the hang-up).
     pub fn wait_for_close(&self, timeout: Duration) -> bool {
-        let deadline = Instant::now() + timeout;
-        let mut state = self.shared.lock();
-        while self.is_open() {
-            let now = Instant::now();
-            if now >= deadline {
-                return false;
-            }
-            state = self
-                .shared
-                .changed
-                .wait_timeout(state, (deadline - now).min(Duration::from_millis(20)))
-                .map(|(s, _)| s)
-                .unwrap_or_else(|p| p.into_inner().0);
-        }
-        drop(state);
-        true
+        self.wait_until(timeout, |e| !e.is_open())
     }
 
     /// Waits until the port has been opened `n` times.
     pub fn wait_for_openings(&self, n: u64, timeout: Duration) -> bool {
+        self.wait_until(timeout, |e| e.openings() >= n)
+    }
+
+    /// Waits (woken by the emulator thread, polling every 20 ms at most) until `done` holds;
+    /// false on timeout.
+    fn wait_until(&self, timeout: Duration, done: impl Fn(&Self) -> bool) -> bool {
         let deadline = Instant::now() + timeout;
         let mut state = self.shared.lock();
         loop {
-            if self.openings() >= n {
+            if done(self) {
                 return true;
             }
             let now = Instant::now();

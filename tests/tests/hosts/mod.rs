@@ -7,13 +7,10 @@
 
 #![allow(dead_code)] // each test file uses its own part
 
-use std::fs::File;
-use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
-use std::time::{Duration, Instant};
 
-use omni_tests::{omni_bin, workspace};
+use omni_tests::{Proc, omni_bin, spawn_command};
 
 pub const ROBOT_IP: &str = "10.231.0.1";
 pub const LAPTOP_IP: &str = "10.231.0.2";
@@ -136,7 +133,7 @@ impl TwoHosts {
     pub fn omni(&self, host: Host, name: &str, args: &[&str], env: &[(&str, &str)]) -> NsProc {
         let mut cmd = self.command(host, omni_bin().to_str().expect("utf-8 path"));
         cmd.args(args);
-        NsProc::spawn(name, cmd, env)
+        spawn_command(name, cmd, env)
     }
 
     /// This test executable inside `host`, running its `probe` test with `OMNI_PROBE` = `job`
@@ -145,7 +142,7 @@ impl TwoHosts {
         let exe = std::env::current_exe().expect("the test executable");
         let mut cmd = self.command(host, exe.to_str().expect("utf-8 path"));
         cmd.args(["probe", "--exact", "--ignored", "--nocapture", "--test-threads=1"]);
-        NsProc::spawn(name, cmd, &[("OMNI_PROBE", job)])
+        spawn_command(name, cmd, &[("OMNI_PROBE", job)])
     }
 
     fn command(&self, host: Host, program: &str) -> Command {
@@ -163,102 +160,20 @@ impl Drop for TwoHosts {
     }
 }
 
-/// A child in a namespace, in its own process group, killed (SIGKILL, whole group) and reaped
-/// when dropped; its output kept in a file and printed when a test fails.
-pub struct NsProc {
-    pub name: String,
-    child: Child,
-    log: PathBuf,
+/// A child in a namespace: the harness's [`Proc`], killed with its whole process group.
+pub type NsProc = Proc;
+
+/// The lines a probe printed (`PROBE ...`, possibly after libtest's `test probe ... `).
+pub trait ProbeLines {
+    fn probe_lines(&self) -> Vec<String>;
 }
 
-impl NsProc {
-    fn spawn(name: &str, mut cmd: Command, env: &[(&str, &str)]) -> NsProc {
-        let dir = workspace().join("target").join("omni-tests");
-        std::fs::create_dir_all(&dir).expect("cannot create target/omni-tests");
-        static N: AtomicU32 = AtomicU32::new(0);
-        let log = dir.join(format!(
-            "{}-{}-ns-{name}.log",
-            std::process::id(),
-            N.fetch_add(1, Ordering::Relaxed)
-        ));
-        let file = File::create(&log).expect("cannot create a log file");
-        let err = file.try_clone().expect("cannot clone the log file");
-        std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
-        cmd.current_dir(workspace())
-            .stdin(Stdio::null())
-            .stdout(file)
-            .stderr(err)
-            .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()))
-            // Never inherit credentials from whoever runs the tests.
-            .env_remove(omni_runtime::session::USER_ENV)
-            .env_remove(omni_runtime::session::CREDENTIALS_ENV);
-        for (k, v) in env {
-            cmd.env(k, v);
-        }
-        let child = cmd.spawn().unwrap_or_else(|e| panic!("cannot spawn {name}: {e}"));
-        NsProc { name: name.to_owned(), child, log }
-    }
-
-    pub fn pid(&self) -> u32 {
-        self.child.id()
-    }
-
-    pub fn signal(&self, sig: i32) {
-        // SAFETY: kill(2) on our own child has no memory-safety preconditions.
-        unsafe {
-            libc::kill(self.child.id() as i32, sig);
-        }
-    }
-
-    pub fn is_running(&mut self) -> bool {
-        matches!(self.child.try_wait(), Ok(None))
-    }
-
-    /// Waits for it to exit on its own; `None` on timeout.
-    pub fn wait_exit(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
-        let deadline = Instant::now() + timeout;
-        loop {
-            if let Ok(Some(status)) = self.child.try_wait() {
-                return Some(status);
-            }
-            if Instant::now() >= deadline {
-                return None;
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-    }
-
-    /// Its output so far.
-    pub fn log(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-
-    /// The lines a probe printed (`PROBE ...`, possibly after libtest's `test probe ... `),
-    /// prefix removed.
-    pub fn probe_lines(&self) -> Vec<String> {
-        let log = self.log();
-        log.lines()
+impl ProbeLines for Proc {
+    fn probe_lines(&self) -> Vec<String> {
+        self.log()
+            .lines()
             .filter_map(|l| l.split_once("PROBE "))
-            .map(|(_, rest)| rest.to_owned())
+            .map(|(_, r)| r.to_owned())
             .collect()
-    }
-}
-
-impl Drop for NsProc {
-    fn drop(&mut self) {
-        // SAFETY: kill(2) has no memory-safety preconditions.
-        unsafe {
-            libc::kill(-(self.child.id() as i32), libc::SIGKILL);
-        }
-        self.signal(libc::SIGKILL);
-        let _ = self.child.wait();
-        if std::thread::panicking() {
-            let log = self.log();
-            let tail: Vec<&str> = log.lines().rev().take(40).collect();
-            eprintln!("----- last lines of {} ({}) -----", self.name, self.log.display());
-            for line in tail.iter().rev() {
-                eprintln!("{line}");
-            }
-        }
     }
 }
