@@ -2,26 +2,23 @@
 //!
 //! Every node is a subcommand (`planner`, `controller`, `estimator`, `simulator`,
 //! `motor-bridge`, `router`), plus the tools to run, watch, record and calibrate the robot.
+//! One room per job:
+//! * [`node`]: the node subcommands (each hands over to its node crate's Zenoh shell);
+//! * [`run`]: running the stack: `launch`, `demo`, `simulate`;
+//! * [`inspect`]: looking at a live stack: `topics`, `echo`, `hz`;
+//! * [`bag`]: recordings: `record`, `replay`, `info` (the format lives in `omni-bag`);
+//! * [`plot`]: trajectory pictures from recordings and CSV;
+//! * [`calibrate`]: fitting the wheel model and the geometry, and the duty sweep;
+//! * [`operate`]: commanding the robot by hand: `drive`, `estop`.
 
+pub mod bag;
 pub mod calibrate;
 pub mod configs;
-pub mod demo;
-pub mod drive;
-pub mod echo;
-pub mod emulator;
-pub mod hz;
-pub mod info;
-pub mod launch;
-pub mod live;
-pub mod lockstep;
-pub mod mcap_io;
-pub mod motor_bridge;
-pub mod nodes;
+pub mod inspect;
+pub mod node;
+pub mod operate;
 pub mod plot;
-pub mod record;
-pub mod replay;
-pub mod simulate;
-pub mod topics;
+pub mod run;
 
 /// An error in what the user gave us (a file, a flag): `omni` exits with code 2 for these.
 #[derive(Debug, thiserror::Error)]

@@ -91,7 +91,7 @@ const MAX_DOTS: usize = 4000;
 
 /// DejaVu Sans (Bitstream Vera licence, `assets/DejaVuSans-LICENSE.txt`), compiled in so a
 /// PNG renders the same on the robot, in CI and on a laptop.
-static FONT_TTF: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+static FONT_TTF: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 
 /// Registers the bundled font as plotters' `sans-serif`. With the `ab_glyph` feature on, every
 /// backend (SVG too) measures text with it, so this runs before any drawing.
@@ -725,7 +725,7 @@ fn nearest(series: &[(f64, Pose2)], t: f64, within_s: f64) -> Option<Pose2> {
 
 /// Reads a recording and builds the plots.
 pub fn read_mcap(path: &Path, robot: Option<&str>) -> anyhow::Result<(TrajectoryPlot, WheelPlot)> {
-    let recording = crate::mcap_io::read_file(path)?;
+    let recording = crate::bag::mcap_io::read_file(path)?;
     let messages: Vec<PlotMessage> = recording
         .messages
         .into_iter()

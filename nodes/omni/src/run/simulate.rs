@@ -1,4 +1,4 @@
-//! `omni simulate`: the whole stack in one process on a virtual clock (see [`crate::lockstep`]),
+//! `omni simulate`: the whole stack in one process on a virtual clock (see [`omni_lockstep`]),
 //! run over a course until it is done, then a summary: a table (one row per waypoint: goal,
 //! steps, estimate, truth, errors), or with `--json` one JSON object. Optionally the per-step
 //! trajectory as CSV and a plot in the style of the seed's Figure 2.
@@ -23,8 +23,8 @@ use serde::Serialize;
 
 use crate::BadInput;
 use crate::configs::{self, load_with_origin};
-use crate::lockstep::{Lockstep, Outcome, Setup, StepRow};
 use crate::plot::{self, TrajectoryPlot, TrajectorySample};
+use omni_lockstep::{Lockstep, Outcome, Setup, StepRow};
 
 /// Simulated seconds allowed per goal before a run is declared stuck.
 const MAX_TIME_PER_GOAL_S: f64 = 120.0;

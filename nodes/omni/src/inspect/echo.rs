@@ -9,7 +9,7 @@ use std::io::Write as _;
 use anyhow::Context as _;
 use omni_runtime::CommonArgs;
 
-use crate::live::{self, RawSample};
+use crate::inspect::live::{self, RawSample};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

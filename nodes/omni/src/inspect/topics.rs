@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use omni_runtime::CommonArgs;
 
-use crate::live::{RawSample, SeqStreams, open_session, short_type};
+use crate::inspect::live::{RawSample, SeqStreams, open_session, short_type};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

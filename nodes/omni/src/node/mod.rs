@@ -1,6 +1,9 @@
 //! The node subcommands: each loads its configs, starts its node, and hands over to the node
 //! crate's Zenoh shell.
 
+pub mod megapi_emulator;
+pub mod motor_bridge;
+
 use std::path::PathBuf;
 
 use anyhow::Result;

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use omni_runtime::CommonArgs;
 
-use crate::live::{self, RawSample, SeqStreams};
+use crate::inspect::live::{self, RawSample, SeqStreams};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

@@ -15,13 +15,14 @@ use omni_protocol::{Goal, GoalState, GoalStatus, Pose2, PoseEstimate, Topic, Twi
 use omni_runtime::{CommonArgs, Node, ZenohArgs};
 use tokio::sync::mpsc;
 
-use crate::launch::{self, LaunchFile, Outcome as LaunchOutcome};
-use crate::lockstep::{Outcome, WaypointResult};
+use crate::configs;
 use crate::plot::{TrajectoryPlot, TrajectorySample};
-use crate::{configs, simulate};
+use crate::run::launch::{self, LaunchFile, Outcome as LaunchOutcome};
+use crate::run::simulate;
+use omni_lockstep::{Outcome, WaypointResult};
 
 /// The shipped launch file the demo runs.
-pub const SIM_LAUNCH: &str = include_str!("../../../configs/launch/sim.toml");
+pub const SIM_LAUNCH: &str = include_str!("../../../../configs/launch/sim.toml");
 
 /// The liveliness name the demo declares once it listens; the planner waits for it.
 const WATCHER: &str = "demo";

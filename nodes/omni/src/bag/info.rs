@@ -3,7 +3,7 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use crate::mcap_io::{self, Recording};
+use crate::bag::mcap_io::{self, Recording};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -140,7 +140,7 @@ mod tests {
     use omni_protocol::{Header, Twist2, TwistCmd};
 
     use super::*;
-    use crate::mcap_io::McapWriter;
+    use crate::bag::mcap_io::McapWriter;
 
     #[test]
     fn counts_durations_rates() {

@@ -16,8 +16,8 @@ use zenoh::key_expr::KeyExpr;
 use zenoh::qos::CongestionControl;
 
 use crate::BadInput;
-use crate::live::ALIASES;
-use crate::mcap_io::{self, Recording};
+use crate::bag::mcap_io::{self, Recording};
+use crate::inspect::live::ALIASES;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -164,7 +164,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 async fn replay(args: Args, plan: ReplayPlan) -> anyhow::Result<()> {
-    let session = crate::live::open_session(&args.zenoh).await?;
+    let session = crate::inspect::live::open_session(&args.zenoh).await?;
     let mut publishers = HashMap::new();
     for item in &plan.items {
         let id = (item.key.clone(), item.encoding.clone());
@@ -245,7 +245,7 @@ mod tests {
     use omni_protocol::{Header, Twist2, TwistCmd};
 
     use super::*;
-    use crate::mcap_io::McapWriter;
+    use crate::bag::mcap_io::McapWriter;
 
     fn recording() -> Recording {
         let mut w = McapWriter::new(Cursor::new(Vec::new())).unwrap();

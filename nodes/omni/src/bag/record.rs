@@ -1,5 +1,5 @@
 //! `omni record`: every sample on the given keys (default `omni/<robot>/**`) into an MCAP file
-//! (format in [`crate::mcap_io`]).
+//! (format in [`crate::bag::mcap_io`]).
 //!
 //! The Zenoh callback only copies the sample and stamps its receive time; a writer thread
 //! encodes and writes, so a slow disk never stalls Zenoh's receive path (which would make
@@ -20,8 +20,8 @@ use omni_protocol::RobotName;
 use omni_runtime::ZenohArgs;
 
 use crate::BadInput;
-use crate::live::{self, RawSample};
-use crate::mcap_io::{McapWriter, Stored};
+use crate::bag::mcap_io::{McapWriter, Stored};
+use crate::inspect::live::{self, RawSample};
 
 /// How often the open chunk is closed and written out.
 pub const FLUSH_EVERY: Duration = Duration::from_millis(500);

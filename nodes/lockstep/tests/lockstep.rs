@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use omni::lockstep::{Lockstep, Outcome, Setup, StepRow};
+use omni_lockstep::{Lockstep, Outcome, Setup, StepRow};
 use omni_mecanum::config::load;
 use omni_mecanum::{RobotConfig, wrap_angle};
 use omni_protocol::{GoalState, Pose2};

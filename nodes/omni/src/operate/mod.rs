@@ -1,0 +1,3 @@
+//! Commanding the robot by hand.
+
+pub mod drive;
