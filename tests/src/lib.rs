@@ -2,7 +2,7 @@
 //! loopback.
 //!
 //! * [`omni_bin`] builds the binary once per test run (a test in another package gets no
-//!   `CARGO_BIN_EXE_omni`), with the same cargo and profile as the tests.
+//!   `CARGO_BIN_EXE_omni`), with the same cargo, profile and feature selection as the tests.
 //! * [`Stack`] picks a free port and a unique robot name, starts a router, and spawns nodes as
 //!   children that are killed on every path (drop), with their logs kept in files and printed
 //!   when a test fails.
@@ -30,8 +30,19 @@ pub fn omni_bin() -> &'static Path {
         // The same selection as `cargo test --workspace` (every package, with its tests): the
         // same feature unification, so under that command this is a no-op instead of a second
         // build of Zenoh with other features.
-        let out = Command::new(cargo)
-            .args(["build", "--workspace", "--bins", "--tests", "--examples"])
+        let mut build = Command::new(cargo);
+        // `cargo test` gives this process the test package's CARGO_PKG_*, CARGO_MANIFEST_* and
+        // OUT_DIR. Build scripts (ring's) declare `rerun-if-env-changed` on those names, so a
+        // cargo that inherits them rebuilds ring, rustls and Zenoh, and the next `cargo test`
+        // rebuilds them back: strip them so this build sees the environment the outer one saw.
+        for (name, _) in std::env::vars_os() {
+            if name.to_str().is_some_and(is_per_crate_cargo_var) {
+                build.env_remove(name);
+            }
+        }
+        let out = build
+            .args(["build", "--workspace", "--bins", "--tests", "--examples", "--profile"])
+            .arg(test_profile())
             .arg("--message-format=json-render-diagnostics")
             .current_dir(workspace())
             .stderr(Stdio::inherit())
@@ -46,6 +57,26 @@ pub fn omni_bin() -> &'static Path {
             .find_map(|v| v["executable"].as_str().map(PathBuf::from))
             .expect("cargo reported no omni executable")
     })
+}
+
+/// The cargo profile this test binary was built in, read off its path
+/// (`target/<dir>/deps/<test>`; the `dev` profile's directory is `debug`).
+fn test_profile() -> String {
+    let exe = std::env::current_exe().expect("the test binary has a path");
+    let dir = exe.parent().and_then(Path::parent).and_then(Path::file_name);
+    match dir.and_then(|d| d.to_str()) {
+        Some("debug") | None => "dev".to_owned(),
+        Some(other) => other.to_owned(),
+    }
+}
+
+/// The variables cargo sets for one crate's build or test run (not the user's settings such as
+/// `CARGO_HOME`, `CARGO_TARGET_DIR` or `CARGO_PROFILE_*`).
+fn is_per_crate_cargo_var(name: &str) -> bool {
+    const PREFIXES: [&str; 4] = ["CARGO_PKG_", "CARGO_MANIFEST_", "CARGO_BIN_", "CARGO_CRATE_"];
+    const NAMES: [&str; 4] =
+        ["OUT_DIR", "CARGO_PRIMARY_PACKAGE", "CARGO_TARGET_TMPDIR", "CARGO_RUSTC_CURRENT_DIR"];
+    PREFIXES.iter().any(|p| name.starts_with(p)) || NAMES.contains(&name)
 }
 
 /// A TCP port nobody listens on right now.
