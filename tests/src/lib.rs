@@ -7,6 +7,9 @@
 //!   children that are killed on every path (drop), with their logs kept in files and printed
 //!   when a test fails.
 //! * [`eventually`] polls a condition with a deadline instead of sleeping.
+//! * A child that dies of a crash signal is reported with its core's backtrace ([`crash`]).
+
+pub mod crash;
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -107,6 +110,8 @@ pub struct Proc {
     pub name: String,
     child: Child,
     log: PathBuf,
+    /// The program the child runs in the end (for `ip netns exec NS omni`, omni), for gdb.
+    exe: PathBuf,
 }
 
 impl Proc {
@@ -154,6 +159,8 @@ impl Proc {
 
 impl Drop for Proc {
     fn drop(&mut self) {
+        // How it ended, if it ended before we kill it (std keeps a reaped child's status).
+        let ended = self.child.try_wait().ok().flatten();
         // The whole process group: a launcher's children go too.
         // SAFETY: kill(2) has no memory-safety preconditions.
         unsafe {
@@ -161,6 +168,13 @@ impl Drop for Proc {
         }
         self.signal(libc::SIGKILL);
         let _ = self.child.wait();
+        if let Some(report) = ended.as_ref().and_then(|status| {
+            crash::report(&self.name, self.child.id(), status, &self.exe, &workspace())
+        }) {
+            // Shown with a failing test's output, and kept beside the logs either way.
+            eprintln!("{report}");
+            let _ = std::fs::write(self.log.with_extension("crash.txt"), &report);
+        }
         if std::thread::panicking() {
             let log = self.log();
             let tail: Vec<&str> = log.lines().rev().take(40).collect();
@@ -192,6 +206,13 @@ pub fn spawn_command(name: &str, mut cmd: Command, env: &[(&str, &str)]) -> Proc
         N.fetch_add(1, Ordering::Relaxed)
     ));
     let file = File::create(&log).expect("cannot create a log file");
+    crash::allow_core_dumps();
+    let omni = omni_bin().as_os_str();
+    let exe = if cmd.get_program() == omni || cmd.get_args().any(|a| a == omni) {
+        omni_bin().to_owned()
+    } else {
+        PathBuf::from(cmd.get_program())
+    };
     let err = file.try_clone().expect("cannot clone the log file");
     // Its own process group, so dropping the Proc kills everything it started.
     std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
@@ -206,7 +227,7 @@ pub fn spawn_command(name: &str, mut cmd: Command, env: &[(&str, &str)]) -> Proc
         cmd.env(k, v);
     }
     let child = cmd.spawn().unwrap_or_else(|e| panic!("cannot spawn {name}: {e}"));
-    Proc { name: name.to_owned(), child, log }
+    Proc { name: name.to_owned(), child, log, exe }
 }
 
 /// Runs `omni ARGS...` to completion, returning (exit code, stdout, stderr).

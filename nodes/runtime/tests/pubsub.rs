@@ -34,6 +34,14 @@ async fn eventually(what: &str, mut f: impl FnMut() -> bool) {
     }
 }
 
+fn pose(x: f64) -> PoseEstimate {
+    PoseEstimate {
+        header: Header::default(),
+        pose: omni_protocol::Pose2 { x, ..Default::default() },
+        twist: Twist2::ZERO,
+    }
+}
+
 fn twist(vx: f64) -> TwistCmd {
     TwistCmd { header: Header::default(), twist: Twist2::new(vx, 0.0, 0.0) }
 }
@@ -46,39 +54,65 @@ async fn typed_pubsub_drops_garbage_and_keeps_only_the_newest_command() {
     let b = Node::start("b", &client(port, "rt1")).await.unwrap();
     a.wait_for(&["a", "b"], Duration::from_secs(10)).await.unwrap();
 
+    // A state stream blocks under congestion: a FIFO subscriber gets every sample, in order.
+    let mut poses = b.subscriber::<PoseEstimate>().await.unwrap();
+    let pose_publisher = a.publisher::<PoseEstimate>().await.unwrap();
+    let pose_probe = std::sync::Arc::clone(poses.stats());
+    let mut n = 0.0;
+    while pose_probe.received() == 0 {
+        pose_publisher.put(pose(n)).await.unwrap();
+        n += 1.0;
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        assert!(n < 500.0, "the pose subscription never matched");
+    }
+    while poses.try_recv().is_some() {}
+    for i in 0..10 {
+        pose_publisher.put(pose(100.0 + f64::from(i))).await.unwrap();
+    }
+    let mut got = Vec::new();
+    while got.len() < 10 {
+        let next = tokio::time::timeout(Duration::from_secs(10), poses.recv()).await;
+        let r = next.expect("a blocking stream delivers every sample").unwrap();
+        got.push(r.msg);
+    }
+    assert_eq!(
+        got.iter().map(|m| m.pose.x).collect::<Vec<_>>(),
+        (0..10).map(|i| 100.0 + f64::from(i)).collect::<Vec<_>>()
+    );
+    // Headers are stamped in order by the publisher.
+    assert!(got.windows(2).all(|w| w[1].header.seq == w[0].header.seq + 1));
+
+    // A command stream drops under congestion (the newest supersedes): what arrives arrives in
+    // order, and the latest-only subscriber holds the newest command received, once.
     let mut fifo = b.subscriber::<TwistCmd>().await.unwrap();
     let mut latest = b.latest::<TwistCmd>().await.unwrap();
     let publisher = a.publisher::<TwistCmd>().await.unwrap();
     assert_eq!(publisher.key().to_string(), "omni/rt1/cmd/twist");
-
-    // Wait for the subscription to reach the publisher's side, then send a burst.
     let probe = std::sync::Arc::clone(fifo.stats());
     let mut n = 0.0;
     while probe.received() == 0 {
         publisher.put(twist(n)).await.unwrap();
         n += 1.0;
         tokio::time::sleep(Duration::from_millis(20)).await;
-        assert!(n < 500.0, "subscription never matched");
+        assert!(n < 500.0, "the twist subscription never matched");
     }
     while fifo.try_recv().is_some() {}
     for i in 0..10 {
         publisher.put(twist(100.0 + f64::from(i))).await.unwrap();
     }
-    let mut got = Vec::new();
-    while got.len() < 10 {
-        let r = tokio::time::timeout(Duration::from_secs(5), fifo.recv()).await.unwrap().unwrap();
-        got.push(r.msg);
+    // Everything that is coming has come once the stream has been quiet for a while.
+    let mut arrived = Vec::new();
+    while let Ok(Some(r)) = tokio::time::timeout(Duration::from_millis(500), fifo.recv()).await {
+        arrived.push(r.msg);
     }
-    assert_eq!(
-        got.iter().map(|m| m.twist.vx).collect::<Vec<_>>(),
-        (0..10).map(|i| 100.0 + f64::from(i)).collect::<Vec<_>>()
-    );
-    // Headers are stamped in order by the publisher.
-    assert!(got.windows(2).all(|w| w[1].header.seq == w[0].header.seq + 1));
-    // The latest-only subscriber holds just the newest.
-    eventually("latest twist", || latest.peek().is_some_and(|r| r.msg.twist.vx == 109.0)).await;
-    assert_eq!(latest.take_new().unwrap().msg.twist.vx, 109.0);
-    assert!(latest.take_new().is_none());
+    let vx: Vec<f64> = arrived.iter().map(|m| m.twist.vx).collect();
+    assert!(!vx.is_empty(), "the whole burst was dropped");
+    assert!(vx.iter().all(|v| (100.0..=109.0).contains(v)), "{vx:?}");
+    assert!(vx.windows(2).all(|w| w[1] > w[0]), "reordered or repeated: {vx:?}");
+    assert!(arrived.windows(2).all(|w| w[1].header.seq > w[0].header.seq), "{arrived:?}");
+    let newest = *vx.last().expect("not empty");
+    assert_eq!(latest.take_new().expect("the newest command").msg.twist.vx, newest);
+    assert!(latest.take_new().is_none(), "a command is taken once");
 
     // Garbage, a pose on the twist key, and a NaN twist: all dropped and counted.
     let raw = a.session();
@@ -116,10 +150,19 @@ async fn robots_do_not_hear_each_other_and_liveliness_reports_missing_nodes() {
     let err =
         one.wait_for(&["controller", "planner"], Duration::from_millis(300)).await.unwrap_err();
     assert!(err.to_string().contains("planner"), "{err}");
-    let live = omni_runtime::liveliness::alive(one.session(), &RobotName::new("two").unwrap())
-        .await
-        .unwrap();
-    assert_eq!(live.into_iter().collect::<Vec<_>>(), vec!["controller".to_string()]);
+    // Robot two's token reaches the router in its own time: ask until it is there.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let live = omni_runtime::liveliness::alive(one.session(), &RobotName::new("two").unwrap())
+            .await
+            .unwrap();
+        let live: Vec<String> = live.into_iter().collect();
+        if !live.is_empty() || Instant::now() >= deadline {
+            assert_eq!(live, vec!["controller".to_string()]);
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
 
     let sub = two.subscriber::<TwistCmd>().await.unwrap();
     let publisher = one.publisher::<TwistCmd>().await.unwrap();
