@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 
 use deploy::{EtcOmni, skip};
 use hosts::{Host, NsProc, ProbeLines, ROBOT_IP, TwoHosts};
-use omni_motor_bridge::{Emulator, EmulatorConfig, MotorRecord};
+use omni_megapi::{Emulator, EmulatorConfig, MotorRecord};
 
 /// The router's port on the robot (each test has namespaces of its own: no port is shared).
 const PORT: u16 = 7447;

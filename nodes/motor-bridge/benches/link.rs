@@ -22,8 +22,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use omni_mecanum::RobotConfig;
-use omni_motor_bridge::emulator::{Emulator, EmulatorConfig, MotorRecord};
-use omni_motor_bridge::{BridgeConfig, BridgeSetup, wire};
+use omni_megapi::emulator::{Emulator, EmulatorConfig, MotorRecord};
+use omni_megapi::wire;
+use omni_motor_bridge::{BridgeConfig, BridgeSetup};
 use omni_protocol::codec::encode;
 use omni_protocol::{Header, RobotName, Twist2, TwistCmd};
 use omni_runtime::{CommonArgs, Mode, Node, Publisher, ZenohArgs};

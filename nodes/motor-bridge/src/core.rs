@@ -16,9 +16,8 @@
 //! * **State.** A [`WheelReport`] for every update written and at a fixed rate otherwise.
 
 use omni_mecanum::{DriveModel, DriveOutput, GateError, GateState, SafetyGate};
+use omni_megapi::wire;
 use omni_protocol::{Twist2, Wheel};
-
-use crate::wire;
 
 /// How the bridge drives the link.
 #[derive(Debug, Clone, Copy, PartialEq)]

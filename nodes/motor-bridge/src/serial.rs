@@ -17,13 +17,13 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use omni_mecanum::GateError;
+use omni_megapi::wire::{self, BoardEvent, ReplyParser, Value};
 use omni_protocol::{Twist2, Wheel};
 use omni_runtime::Clock;
 use serialport::{ClearBuffer, SerialPort, TTYPort};
 use tracing::{debug, info, warn};
 
 use crate::core::{BridgeCore, LinkState, WheelReport};
-use crate::wire::{self, BoardEvent, ReplyParser, Value};
 
 /// Called with every wheel state to publish (from the bridge's threads: keep it short).
 pub type Publish = Box<dyn Fn(WheelReport) + Send + Sync>;
@@ -456,10 +456,10 @@ mod tests {
     use std::sync::Mutex as StdMutex;
 
     use omni_mecanum::{RobotConfig, SafetyGate};
+    use omni_megapi::emulator::{Emulator, EmulatorConfig, MotorRecord};
 
     use super::*;
     use crate::core::BridgeConfig;
-    use crate::emulator::{Emulator, EmulatorConfig, MotorRecord};
 
     const TIMEOUT: Duration = Duration::from_secs(5);
 

@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use omni_mecanum::RobotConfig;
-use omni_motor_bridge::emulator::{Emulator, EmulatorConfig, MotorRecord};
+use omni_megapi::emulator::{Emulator, EmulatorConfig, MotorRecord};
 use omni_protocol::codec::{Message, encode};
 use omni_protocol::{Header, Pose2, PoseEstimate, Twist2, TwistCmd, WheelState};
 use omni_runtime::Node;

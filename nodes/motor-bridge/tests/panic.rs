@@ -7,7 +7,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use omni_mecanum::{RobotConfig, SafetyGate};
-use omni_motor_bridge::emulator::{Emulator, EmulatorConfig};
+use omni_megapi::emulator::{Emulator, EmulatorConfig};
 use omni_motor_bridge::serial::{self, SerialBridge};
 use omni_motor_bridge::{BridgeConfig, BridgeCore};
 use omni_protocol::Twist2;

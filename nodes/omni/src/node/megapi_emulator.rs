@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use omni_mecanum::RobotConfig;
-use omni_motor_bridge::emulator::{Emulator, EmulatorConfig, MotorListener, MotorRecord};
+use omni_megapi::emulator::{Emulator, EmulatorConfig, MotorListener, MotorRecord};
 use omni_protocol::{Header, Pose2, PoseEstimate, Topic};
 use omni_runtime::{CommonArgs, Node};
 use omni_simulator::Plant;
@@ -26,10 +26,10 @@ pub struct Args {
     #[arg(long, value_name = "PATH")]
     pub link: Option<PathBuf>,
     /// Read the port no faster than this baud rate, like a real link (0: as fast as it comes).
-    #[arg(long, default_value_t = omni_motor_bridge::wire::DEFAULT_BAUD, value_name = "BAUD")]
+    #[arg(long, default_value_t = omni_megapi::wire::DEFAULT_BAUD, value_name = "BAUD")]
     pub link_baud: u32,
     /// The firmware version to report (banner and version reply).
-    #[arg(long, default_value = omni_motor_bridge::wire::FIRMWARE_VERSION)]
+    #[arg(long, default_value = omni_megapi::wire::FIRMWARE_VERSION)]
     pub firmware: String,
     /// Behave like firmware older than 0e.01.018: no acks.
     #[arg(long)]

@@ -18,7 +18,7 @@ pub struct Args {
     #[arg(long, value_name = "DEVICE", default_value = "/dev/ttyUSB0")]
     pub port: PathBuf,
     /// Serial speed (the MegaPi firmware uses 115200, 8N1); writes are paced to it.
-    #[arg(long, default_value_t = omni_motor_bridge::wire::DEFAULT_BAUD)]
+    #[arg(long, default_value_t = omni_megapi::wire::DEFAULT_BAUD)]
     pub baud: u32,
     /// The robot: wiring, wheel calibration, safety limits (default: the built-in
     /// configs/robot.toml).

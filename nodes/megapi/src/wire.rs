@@ -7,7 +7,7 @@
 //! device 10 = DC motor). Board -> host: `ff 55 0d 0a` acknowledges a run command (firmware
 //! 0e.01.018; older firmware is silent), `ff 55 <idx> <type> <payload> 0d 0a` answers a get,
 //! and `Version: <version>\r\n` is printed at boot. The bytes are documented in
-//! `nodes/motor-bridge/MEGAPI.md`.
+//! `nodes/megapi/MEGAPI.md`.
 
 use std::fmt;
 

@@ -1,0 +1,15 @@
+//! `omni-megapi`: the Makeblock MegaPi's serial protocol and, behind the `emulator` feature, a
+//! MegaPi on a pseudo-terminal. No Zenoh, no async: the bridge, `omni megapi-emulator`, the tests
+//! and the benches build on it.
+//!
+//! * [`wire`]: the MegaPi serial protocol, both directions, as pure byte functions
+//!   (documented byte by byte in `nodes/megapi/MEGAPI.md`).
+//! * [`emulator`] (feature `emulator`): a MegaPi on a pseudo-terminal, for tests and for running
+//!   without a board.
+
+#[cfg(feature = "emulator")]
+pub mod emulator;
+pub mod wire;
+
+#[cfg(feature = "emulator")]
+pub use emulator::{Emulator, EmulatorConfig, MotorListener, MotorRecord};
