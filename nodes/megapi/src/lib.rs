@@ -12,4 +12,4 @@ pub mod emulator;
 pub mod wire;
 
 #[cfg(feature = "emulator")]
-pub use emulator::{Emulator, EmulatorConfig, MotorListener, MotorRecord};
+pub use emulator::{Emulator, EmulatorConfig, EmulatorError, MotorListener, MotorRecord};

@@ -1,0 +1,109 @@
+//! The MegaPi emulator through its pty, the way the bridge sees it: frames recorded, acks and
+//! banners, a reset on every opening, reading at the baud rate, a symlink that follows the
+//! newest board.
+
+use std::io::{Read, Write};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use omni_megapi::emulator::{Emulator, EmulatorConfig};
+use omni_megapi::wire::{self, BoardEvent, FirmwareVersion, ReplyParser, Value};
+use serialport::TTYPort;
+
+const TIMEOUT: Duration = Duration::from_secs(5);
+
+fn open(path: &Path) -> TTYPort {
+    serialport::new(path.to_string_lossy(), wire::DEFAULT_BAUD)
+        .timeout(Duration::from_millis(100))
+        .open_native()
+        .unwrap()
+}
+
+/// Reads board events until `n` have arrived (or the timeout).
+fn read_events(port: &mut TTYPort, n: usize) -> Vec<BoardEvent> {
+    let mut parser = ReplyParser::new();
+    let mut events = Vec::new();
+    let deadline = Instant::now() + TIMEOUT;
+    let mut buf = [0u8; 256];
+    while events.len() < n && Instant::now() < deadline {
+        if let Ok(k) = port.read(&mut buf) {
+            events.extend(parser.feed(&buf[..k]));
+        }
+    }
+    events
+}
+
+#[test]
+fn records_frames_acks_and_banners() {
+    let emu = Emulator::start(EmulatorConfig::default()).unwrap();
+    let mut port = open(emu.path());
+    assert_eq!(
+        read_events(&mut port, 1),
+        vec![BoardEvent::Banner(FirmwareVersion::new("0e.01.018"))]
+    );
+    port.write_all(&wire::motor_update(&[(11, -50), (2, 50), (3, 300), (10, 0)])).unwrap();
+    port.write_all(&wire::version_request(4)).unwrap();
+    let (ok, records) = emu.wait_for(TIMEOUT, |r| r.len() == 4);
+    assert!(ok);
+    let got: Vec<(u8, i16, u64)> = records.iter().map(|r| (r.port, r.duty, r.opening)).collect();
+    assert_eq!(got, vec![(11, -50, 1), (2, 50, 1), (3, 300, 1), (10, 0, 1)]);
+    assert_eq!(emu.duties().get(&3), Some(&255), "the firmware clamps");
+    let events = read_events(&mut port, 5);
+    assert!(events[..4].iter().all(|e| *e == BoardEvent::Ack), "{events:?}");
+    assert_eq!(events[4], BoardEvent::Reply { idx: 4, value: Value::Text("0e.01.018".into()) });
+    assert_eq!(emu.openings(), 1);
+}
+
+#[test]
+fn reopening_resets_the_board() {
+    let emu = Emulator::start(EmulatorConfig::default()).unwrap();
+    let mut port = open(emu.path());
+    port.write_all(&wire::motor_frame(2, 80)).unwrap();
+    assert!(emu.wait_for(TIMEOUT, |r| r.len() == 1).0);
+    assert_eq!(read_events(&mut port, 2).len(), 2, "banner and ack");
+    drop(port);
+    assert!(emu.wait_for_close(TIMEOUT));
+    // Opened again: a reset board runs nothing, and prints its banner again.
+    let mut port = open(emu.path());
+    assert!(emu.wait_for_openings(2, TIMEOUT));
+    assert_eq!(emu.duties().get(&2), Some(&0));
+    let events = read_events(&mut port, 1);
+    assert!(matches!(events[..], [BoardEvent::Banner(_)]), "{events:?}");
+}
+
+#[test]
+fn link_emulation_reads_at_the_baud_rate() {
+    let config = EmulatorConfig { link_baud: Some(115_200), ..EmulatorConfig::default() };
+    let emu = Emulator::start(config).unwrap();
+    let mut port = open(emu.path());
+    // 40 updates at once: 1440 bytes take 125 ms on a real link.
+    let t0 = Instant::now();
+    for i in 0..40 {
+        port.write_all(&wire::motor_update(&[(11, i), (2, i), (3, i), (10, i)])).unwrap();
+    }
+    let (ok, records) = emu.wait_for(TIMEOUT, |r| r.len() == 160);
+    assert!(ok);
+    let first = records[0].at.duration_since(t0).as_secs_f64();
+    let span = records[159].at.duration_since(records[0].at).as_secs_f64();
+    // Arrival times are the line's, whatever the scheduling: 159 frames after the first.
+    let expected = 159.0 * 9.0 * 10.0 / 115_200.0;
+    assert!((span - expected).abs() < 1e-6, "{span} vs {expected}");
+    assert!(first < 0.1, "{first}");
+}
+
+#[test]
+fn a_symlink_follows_the_newest_board() {
+    let dir = std::env::temp_dir().join(format!("omni-emu-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let link = dir.join("ttyMEGAPI");
+    let config = EmulatorConfig { link_path: Some(link.clone()), ..EmulatorConfig::default() };
+    let first = Emulator::start(config.clone()).unwrap();
+    assert_eq!(std::fs::read_link(&link).unwrap(), first.slave_path());
+    let second = Emulator::start(config).unwrap();
+    assert_eq!(std::fs::read_link(&link).unwrap(), second.slave_path());
+    drop(first);
+    assert!(link.exists(), "the old board must not remove the new board's link");
+    drop(second);
+    assert!(std::fs::symlink_metadata(&link).is_err());
+    let _ = std::fs::remove_dir(&dir);
+}
