@@ -4,7 +4,7 @@
 //!
 //! * [`wire`]: the MegaPi serial protocol, both directions, as pure byte functions
 //!   (documented byte by byte in `nodes/megapi/MEGAPI.md`).
-//! * [`emulator`] (feature `emulator`): a MegaPi on a pseudo-terminal, for tests and for running
+//! * `emulator` (feature `emulator`): a MegaPi on a pseudo-terminal, for tests and for running
 //!   without a board.
 
 #[cfg(feature = "emulator")]

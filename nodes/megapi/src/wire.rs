@@ -8,12 +8,11 @@
 //! 0e.01.018; older firmware is silent), `ff 55 <idx> <type> <payload> 0d 0a` answers a get,
 //! and `Version: <version>\r\n` is printed at boot. The bytes are documented in
 //! `nodes/megapi/MEGAPI.md`.
-
 //!
-//! * [`command`]: host -> board frames (motor commands, the version request).
-//! * [`reply`]: board -> host frames (typed replies, the boot banner, the firmware version).
-//! * [`parser`]: the host's incremental parser of what the board sends.
-//! * [`firmware`]: the firmware's own parser of what the host sends (for the emulator).
+//! * `command`: host -> board frames (motor commands, the version request).
+//! * `reply`: board -> host frames (typed replies, the boot banner, the firmware version).
+//! * `parser`: the host's incremental parser of what the board sends.
+//! * `firmware`: the firmware's own parser of what the host sends (for the emulator).
 
 mod command;
 mod firmware;
