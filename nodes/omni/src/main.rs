@@ -60,6 +60,9 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // SAFETY: the first statement of main: no thread has been started yet (some subcommands
+    // start threads before their Zenoh runtime, e.g. the emulator's board thread).
+    unsafe { omni_runtime::zenoh_runtime_env::install_lean() };
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo(a) => run::demo::run(a),

@@ -24,13 +24,9 @@ pub use pubsub::{Latest, Publisher, Received, Subscriber, SubscriberStats};
 pub use shutdown::shutdown_signal;
 
 /// Runs an async node on the multi-thread tokio runtime Zenoh needs (a current-thread runtime
-/// panics inside `zenoh::open`). Two workers: the nodes are small.
+/// panics inside `zenoh::open`). Two workers: the nodes are small. Zenoh's own pools follow
+/// `ZENOH_RUNTIME`, which a binary sets first thing ([`zenoh_runtime_env::install_lean`]).
 pub fn block_on<F: std::future::Future>(fut: F) -> anyhow::Result<F::Output> {
-    if std::env::var_os(zenoh_runtime_env::NAME).is_none() {
-        // SAFETY: called before the runtime (or anything else) has started a thread, so no
-        // other thread can be reading the environment.
-        unsafe { std::env::set_var(zenoh_runtime_env::NAME, zenoh_runtime_env::LEAN) };
-    }
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -46,4 +42,17 @@ pub fn block_on<F: std::future::Future>(fut: F) -> anyhow::Result<F::Output> {
 pub mod zenoh_runtime_env {
     pub const NAME: &str = "ZENOH_RUNTIME";
     pub const LEAN: &str = "(rx: (handover: app), acc: (handover: app), net: (handover: app), app: (worker_threads: 1))";
+
+    /// Sets `ZENOH_RUNTIME` to [`LEAN`] unless the user set it (Zenoh reads it once, lazily).
+    ///
+    /// # Safety
+    /// Changing the environment while another thread may read it is undefined behaviour
+    /// (`setenv` can free what a concurrent `getenv` is reading). Call this before any thread
+    /// exists: as the first statement of `main`.
+    pub unsafe fn install_lean() {
+        if std::env::var_os(NAME).is_none() {
+            // SAFETY: the caller guarantees that this process has no other thread yet.
+            unsafe { std::env::set_var(NAME, LEAN) };
+        }
+    }
 }
