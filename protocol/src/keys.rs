@@ -182,6 +182,81 @@ impl FromStr for Key {
     }
 }
 
+/// Short names for a robot's topics on the command line: `omni echo pose` is
+/// `omni echo state/pose`.
+pub const ALIASES: [(&str, Topic); 8] = [
+    ("pose", Topic::StatePose),
+    ("wheels", Topic::StateWheels),
+    ("twist", Topic::CmdTwist),
+    ("estop", Topic::CmdEStop),
+    ("wheel_duty", Topic::CmdWheelDuty),
+    ("goal", Topic::PlanGoal),
+    ("status", Topic::PlanStatus),
+    ("truth", Topic::SimTruth),
+];
+
+impl Topic {
+    /// The topic a short name ([`ALIASES`]) stands for.
+    pub fn from_alias(name: &str) -> Option<Topic> {
+        ALIASES.iter().find(|(a, _)| *a == name).map(|(_, t)| *t)
+    }
+}
+
+/// Whose keys a relative command-line key argument names.
+#[derive(Debug, Clone, Copy)]
+pub enum RobotScope<'a> {
+    /// `omni/<robot>/...` (`omni echo`, `record`).
+    One(&'a RobotName),
+    /// `omni/*/...`: any robot (`omni replay --keys`, whose recording may hold several).
+    Any,
+}
+
+impl fmt::Display for RobotScope<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            RobotScope::One(r) => write!(f, "{r}"),
+            RobotScope::Any => f.write_str("*"),
+        }
+    }
+}
+
+/// A command-line argument that names no key.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error(
+    "{arg:?} is not a key: give a short name ({aliases}), a topic such as state/pose, or a key \
+     expression such as omni/{robot}/**"
+)]
+pub struct KeyArgError {
+    pub arg: String,
+    pub robot: String,
+    pub aliases: String,
+}
+
+/// The key expression a command-line argument names (wildcards allowed; Zenoh's own syntax
+/// check is the caller's):
+/// * `omni/...` is taken as it is;
+/// * `/anything` is an absolute key expression without the leading slash;
+/// * a short name (`pose`, `twist`, ...), a topic (`state/pose`) or any relative key
+///   expression (`state/*`, `**`) is under `omni/<robot>/` (`omni/*/` for [`RobotScope::Any`]).
+pub fn key_arg(arg: &str, scope: RobotScope<'_>) -> Result<String, KeyArgError> {
+    let arg = arg.trim();
+    if arg.starts_with("omni/") || arg == PREFIX {
+        Ok(arg.to_owned())
+    } else if let Some(abs) = arg.strip_prefix('/') {
+        Ok(abs.to_owned())
+    } else if let Some(topic) = Topic::from_alias(arg) {
+        Ok(format!("{PREFIX}/{scope}/{topic}"))
+    } else if arg.contains('/') || arg.contains('*') {
+        Ok(format!("{PREFIX}/{scope}/{arg}"))
+    } else {
+        Err(KeyArgError {
+            arg: arg.to_owned(),
+            robot: scope.to_string(),
+            aliases: ALIASES.map(|(a, _)| a).join(", "),
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -226,5 +301,26 @@ mod tests {
         assert_eq!(robot.alive_key("controller").unwrap(), "omni/robot/alive/controller");
         assert!(robot.alive_key("a/b").is_err());
         assert_eq!(robot.alive_pattern(), "omni/robot/alive/*");
+    }
+
+    #[test]
+    fn command_line_keys() {
+        let r = RobotName::new("rb5").unwrap();
+        let one = RobotScope::One(&r);
+        assert_eq!(key_arg("pose", one).unwrap(), "omni/rb5/state/pose");
+        assert_eq!(key_arg("state/wheels", one).unwrap(), "omni/rb5/state/wheels");
+        assert_eq!(key_arg("**", one).unwrap(), "omni/rb5/**");
+        assert_eq!(key_arg("omni/*/cmd/twist", one).unwrap(), "omni/*/cmd/twist");
+        assert_eq!(key_arg("/demo/x", one).unwrap(), "demo/x");
+        assert_eq!(key_arg("twist", RobotScope::Any).unwrap(), "omni/*/cmd/twist");
+        assert_eq!(key_arg("state/pose", RobotScope::Any).unwrap(), "omni/*/state/pose");
+        let err = key_arg("poze", one).unwrap_err().to_string();
+        assert!(
+            err.contains("poze") && err.contains("pose") && err.contains("omni/rb5/**"),
+            "{err}"
+        );
+        for (alias, topic) in ALIASES {
+            assert_eq!(Topic::from_alias(alias), Some(topic));
+        }
     }
 }

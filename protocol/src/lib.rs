@@ -19,6 +19,6 @@ pub mod state;
 pub use cmd::{EStop, TwistCmd, WheelDutyCmd};
 pub use codec::{AnyMessage, DecodeError, Message, decode, encode};
 pub use common::{Header, Pose2, Twist2, Wheel};
-pub use keys::{Key, KeyError, RobotName, Topic};
+pub use keys::{Key, KeyArgError, KeyError, RobotName, RobotScope, Topic};
 pub use plan::{Goal, GoalState, GoalStatus, Hold, Tolerance};
 pub use state::{PoseEstimate, WheelState};

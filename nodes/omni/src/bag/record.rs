@@ -1,5 +1,5 @@
 //! `omni record`: every sample on the given keys (default `omni/<robot>/**`) into an MCAP file
-//! (format in [`crate::bag::mcap_io`]).
+//! (format in [`omni_bag`]).
 //!
 //! The Zenoh callback only copies the sample and stamps its receive time; a writer thread
 //! encodes and writes, so a slow disk never stalls Zenoh's receive path (which would make
@@ -19,12 +19,14 @@ use anyhow::Context as _;
 use omni_protocol::RobotName;
 use omni_runtime::ZenohArgs;
 
+use omni_bag::{McapWriter, Stored};
+
 use crate::BadInput;
-use crate::bag::mcap_io::{McapWriter, Stored};
+use crate::bag::bag_error;
 use crate::inspect::live::{self, RawSample};
 
 /// How often the open chunk is closed and written out.
-pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
+pub use omni_bag::FLUSH_EVERY;
 
 /// The liveliness token the recorder holds (`omni/<robot>/alive/record`), so tools and tests
 /// can see it is subscribed before they publish.
@@ -115,28 +117,12 @@ fn write_loop(
     Ok(summary)
 }
 
-/// Records `keys` (key expressions) from `session` into `path` until `stop` resolves. Once
-/// subscribed it declares the liveliness token `alive_key` (if given), so whoever waits for it
-/// knows nothing published after is missed. With `progress`, a progress line on stderr.
-/// For `omni demo` too.
-pub async fn record(
+/// Every sample on `keys` goes to the writer thread, copied and stamped in the callback.
+async fn subscribe(
     session: &zenoh::Session,
-    path: &Path,
     keys: &[String],
-    stop: impl Future<Output = ()>,
-    progress: bool,
-    alive_key: Option<&str>,
-) -> anyhow::Result<RecordSummary> {
-    let writer = McapWriter::create(path)?;
-    let (tx, rx) = mpsc::channel::<Event>();
-    let counters = Arc::new(Progress::default());
-    let thread = {
-        let counters = counters.clone();
-        std::thread::Builder::new()
-            .name("mcap-writer".into())
-            .spawn(move || write_loop(writer, rx, counters))
-            .context("cannot start the writer thread")?
-    };
+    tx: mpsc::Sender<Event>,
+) -> anyhow::Result<Vec<zenoh::pubsub::Subscriber<()>>> {
     let mut subscribers = Vec::new();
     for key in keys {
         let tx = tx.clone();
@@ -149,6 +135,32 @@ pub async fn record(
             .map_err(|e| anyhow::anyhow!("cannot subscribe to {key}: {e}"))?;
         subscribers.push(sub);
     }
+    Ok(subscribers)
+}
+
+/// Records `keys` (key expressions) from `session` into `path` until `stop` resolves. Once
+/// subscribed it declares the liveliness token `alive_key` (if given), so whoever waits for it
+/// knows nothing published after is missed. With `progress`, a progress line on stderr.
+/// For `omni demo` too.
+pub async fn record(
+    session: &zenoh::Session,
+    path: &Path,
+    keys: &[String],
+    stop: impl Future<Output = ()>,
+    progress: bool,
+    alive_key: Option<&str>,
+) -> anyhow::Result<RecordSummary> {
+    let writer = McapWriter::create(path).map_err(bag_error)?;
+    let (tx, rx) = mpsc::channel::<Event>();
+    let counters = Arc::new(Progress::default());
+    let thread = {
+        let counters = counters.clone();
+        std::thread::Builder::new()
+            .name("mcap-writer".into())
+            .spawn(move || write_loop(writer, rx, counters))
+            .context("cannot start the writer thread")?
+    };
+    let subscribers = subscribe(session, keys, tx.clone()).await?;
     let token = match alive_key {
         Some(k) => Some(
             session

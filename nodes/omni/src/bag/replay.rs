@@ -1,5 +1,7 @@
 //! `omni replay FILE.mcap`: re-publishes a recording with its recorded timing (scaled by
-//! `--speed`), JSON re-encoded into the exact omni payloads, raw samples as they came.
+//! `--speed`), JSON re-encoded into the exact omni payloads, raw samples as they came. The file
+//! is streamed twice (a survey, then the replay), never held in memory; the schedule, selection
+//! and remapping are [`omni_bag::replay`].
 //!
 //! `--speed 0` publishes as fast as Zenoh takes it. Publishers block rather than drop when the
 //! link is congested, at any speed, so a replay is lossless on the wire (a subscriber that
@@ -10,14 +12,14 @@ use std::io::{IsTerminal as _, Write as _};
 use std::path::PathBuf;
 use std::time::Duration;
 
-use omni_protocol::RobotName;
+use omni_bag::replay::{Selection, Survey, items, survey};
+use omni_protocol::{RobotName, RobotScope};
 use omni_runtime::ZenohArgs;
 use zenoh::key_expr::KeyExpr;
 use zenoh::qos::CongestionControl;
 
 use crate::BadInput;
-use crate::bag::mcap_io::{self, Recording};
-use crate::inspect::live::ALIASES;
+use crate::inspect::live;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -44,90 +46,19 @@ fn parse_robot(s: &str) -> Result<RobotName, String> {
     RobotName::new(s).map_err(|e| e.to_string())
 }
 
-/// One sample to publish.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ReplayItem {
-    /// When to publish it, seconds after the start of the replay (already scaled).
-    pub at_s: f64,
-    pub key: String,
-    pub encoding: String,
-    pub payload: Vec<u8>,
-}
-
-/// What a recording becomes on the wire.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct ReplayPlan {
-    pub items: Vec<ReplayItem>,
-    /// Messages left out because they could not be turned back into a payload, with why.
-    pub skipped: Vec<String>,
-    /// Recorded duration, seconds (unscaled).
-    pub duration_s: f64,
-}
-
 /// `--keys` as key expressions: relative ones match any robot.
 pub fn key_filters(args: &[String]) -> Result<Vec<KeyExpr<'static>>, BadInput> {
     args.iter()
         .map(|a| {
-            let a = a.trim();
-            let expr = if a.starts_with("omni/") {
-                a.to_owned()
-            } else if let Some(abs) = a.strip_prefix('/') {
-                abs.to_owned()
-            } else if let Some((_, t)) = ALIASES.iter().find(|(n, _)| *n == a) {
-                format!("omni/*/{t}")
-            } else {
-                format!("omni/*/{a}")
-            };
-            KeyExpr::try_from(expr.clone()).map_err(|e| {
-                BadInput(format!("--keys {a:?} -> {expr:?}: not a key expression: {e}"))
-            })
+            live::key_expr(a, RobotScope::Any).map_err(|e| BadInput(format!("--keys {}", e.0)))
         })
         .collect()
 }
 
-/// `omni/<recorded>/rest` -> `omni/<robot>/rest`; other keys unchanged.
-pub fn remap_key(key: &str, robot: Option<&RobotName>) -> String {
-    match (robot, key.strip_prefix("omni/").and_then(|r| r.split_once('/'))) {
-        (Some(robot), Some((_, rest))) => format!("omni/{robot}/{rest}"),
-        _ => key.to_owned(),
-    }
-}
-
-/// The samples to publish, in recorded (receive) order, at `speed`.
-pub fn plan(
-    rec: &Recording,
-    filters: &[KeyExpr<'_>],
-    robot: Option<&RobotName>,
-    speed: f64,
-) -> ReplayPlan {
-    let mut messages: Vec<&mcap_io::RecordedMessage> = rec
-        .messages
-        .iter()
-        .filter(|m| {
-            filters.is_empty()
-                || KeyExpr::try_from(m.key.as_str())
-                    .is_ok_and(|k| filters.iter().any(|f| f.intersects(&k)))
-        })
-        .collect();
-    messages.sort_by_key(|m| m.log_time_ns);
-    let t0 = messages.first().map_or(0, |m| m.log_time_ns);
-    let t1 = messages.last().map_or(0, |m| m.log_time_ns);
-    let mut out = ReplayPlan { duration_s: (t1 - t0) as f64 * 1e-9, ..Default::default() };
-    for m in messages {
-        match rec.wire(m) {
-            Ok((payload, encoding)) => {
-                let recorded_s = (m.log_time_ns - t0) as f64 * 1e-9;
-                out.items.push(ReplayItem {
-                    at_s: if speed > 0.0 { recorded_s / speed } else { 0.0 },
-                    key: remap_key(&m.key, robot),
-                    encoding,
-                    payload,
-                });
-            }
-            Err(why) => out.skipped.push(format!("{} at {} ns: {why}", m.key, m.log_time_ns)),
-        }
-    }
-    out
+/// Whether a recorded key is selected by `filters` (none = all).
+pub fn selected(filters: &[KeyExpr<'_>], key: &str) -> bool {
+    filters.is_empty()
+        || KeyExpr::try_from(key).is_ok_and(|k| filters.iter().any(|f| f.intersects(&k)))
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -139,52 +70,50 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .into());
     }
     let filters = key_filters(&args.keys)?;
-    let rec = mcap_io::read_file(&args.file)?;
-    if let Some(why) = &rec.truncated {
+    let keep = |key: &str| selected(&filters, key);
+    let selection = Selection { keep: &keep, robot: args.robot.as_ref() };
+    let mut reader = crate::bag::open(&args.file)?;
+    let plan = survey(reader.by_ref(), &selection);
+    if let Some(why) = reader.truncated() {
         eprintln!(
             "{}: the recording ends early ({why}); replaying what is there",
             args.file.display()
         );
     }
-    let plan = plan(&rec, &filters, args.robot.as_ref(), args.speed);
-    for why in plan.skipped.iter().take(5) {
+    for why in &plan.skipped_why {
         eprintln!("skipping {why}");
     }
-    if plan.skipped.len() > 5 {
-        eprintln!("... and {} more skipped", plan.skipped.len() - 5);
+    if plan.skipped > plan.skipped_why.len() as u64 {
+        eprintln!("... and {} more skipped", plan.skipped - plan.skipped_why.len() as u64);
     }
-    if plan.items.is_empty() {
+    if plan.messages == 0 {
         return Err(BadInput(format!(
             "{}: nothing to replay (no messages match)",
             args.file.display()
         ))
         .into());
     }
-    omni_runtime::block_on(replay(args, plan))?
+    omni_runtime::block_on(replay(&args, &plan, &selection))?
 }
 
-async fn replay(args: Args, plan: ReplayPlan) -> anyhow::Result<()> {
-    let session = crate::inspect::live::open_session(&args.zenoh).await?;
+async fn replay(args: &Args, plan: &Survey, selection: &Selection<'_>) -> anyhow::Result<()> {
+    let session = live::open_session(&args.zenoh).await?;
     let mut publishers = HashMap::new();
-    for item in &plan.items {
-        let id = (item.key.clone(), item.encoding.clone());
-        if publishers.contains_key(&id) {
-            continue;
-        }
+    for (key, encoding) in &plan.publishers {
         let p = session
-            .declare_publisher(item.key.clone())
-            .encoding(zenoh::bytes::Encoding::from(item.encoding.as_str()))
+            .declare_publisher(key.clone())
+            .encoding(zenoh::bytes::Encoding::from(encoding.as_str()))
             .congestion_control(CongestionControl::Block)
             // Timed replays keep their timing; a fast one batches.
             .express(args.speed > 0.0)
             .await
-            .map_err(|e| anyhow::anyhow!("cannot declare a publisher on {}: {e}", item.key))?;
-        publishers.insert(id, p);
+            .map_err(|e| anyhow::anyhow!("cannot declare a publisher on {key}: {e}"))?;
+        publishers.insert((key.clone(), encoding.clone()), p);
     }
     let progress = std::io::stderr().is_terminal();
     eprintln!(
         "replaying {} messages ({:.1} s recorded) from {}{}",
-        plan.items.len(),
+        plan.messages,
         plan.duration_s,
         args.file.display(),
         if args.speed > 0.0 {
@@ -197,9 +126,11 @@ async fn replay(args: Args, plan: ReplayPlan) -> anyhow::Result<()> {
     tokio::pin!(signal);
     let mut published = 0u64;
     'outer: loop {
+        // Each round streams the file again: one chunk in memory at a time.
+        let reader = crate::bag::open(&args.file)?;
         let start = tokio::time::Instant::now();
         let mut last_progress = start;
-        for item in &plan.items {
+        for item in items(reader, selection, plan.t0_ns, args.speed) {
             let due = start + Duration::from_secs_f64(item.at_s);
             if due > tokio::time::Instant::now() {
                 tokio::select! {
@@ -210,7 +141,7 @@ async fn replay(args: Args, plan: ReplayPlan) -> anyhow::Result<()> {
             let Some(p) = publishers.get(&(item.key.clone(), item.encoding.clone())) else {
                 continue;
             };
-            p.put(item.payload.clone())
+            p.put(item.payload)
                 .await
                 .map_err(|e| anyhow::anyhow!("cannot publish on {}: {e}", item.key))?;
             published += 1;
@@ -239,59 +170,17 @@ async fn replay(args: Args, plan: ReplayPlan) -> anyhow::Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use std::io::Cursor;
-
-    use omni_protocol::codec::Message as _;
-    use omni_protocol::{Header, Twist2, TwistCmd};
-
     use super::*;
-    use crate::bag::mcap_io::McapWriter;
-
-    fn recording() -> Recording {
-        let mut w = McapWriter::new(Cursor::new(Vec::new())).unwrap();
-        for i in 0..4u64 {
-            let m = TwistCmd {
-                header: Header::new(i, i),
-                twist: Twist2::new(0.1 * i as f64, 0.0, 0.0),
-            };
-            w.write_sample(
-                "omni/a/cmd/twist",
-                TwistCmd::ENCODING,
-                &omni_protocol::encode(&m),
-                1_000_000_000 + i * 500_000_000,
-            )
-            .unwrap();
-        }
-        w.write_sample("omni/a/other", "text/plain", b"x", 1_250_000_000).unwrap();
-        mcap_io::read_bytes(&w.finish().unwrap().into_inner()).unwrap()
-    }
 
     #[test]
-    fn plans_keep_timing_payloads_and_remap_robots() {
-        let rec = recording();
-        let robot = RobotName::new("b").unwrap();
-        let p = plan(&rec, &[], Some(&robot), 2.0);
-        assert_eq!(p.items.len(), 5);
-        assert!((p.duration_s - 1.5).abs() < 1e-9);
-        let times: Vec<f64> = p.items.iter().map(|i| i.at_s).collect();
-        assert_eq!(times, vec![0.0, 0.125, 0.25, 0.5, 0.75]);
-        assert_eq!(p.items[0].key, "omni/b/cmd/twist");
-        assert_eq!(p.items[1].key, "omni/b/other");
-        assert_eq!(p.items[1].payload, b"x");
-        let m = TwistCmd { header: Header::new(3, 3), twist: Twist2::new(0.1 * 3.0, 0.0, 0.0) };
-        assert_eq!(p.items[4].payload, omni_protocol::encode(&m));
-        assert_eq!(p.items[4].encoding, TwistCmd::ENCODING);
-
-        let fast = plan(&rec, &key_filters(&["twist".into()]).unwrap(), None, 0.0);
-        assert_eq!(fast.items.len(), 4);
-        assert!(fast.items.iter().all(|i| i.at_s == 0.0 && i.key == "omni/a/cmd/twist"));
-    }
-
-    #[test]
-    fn remapping() {
-        let r = RobotName::new("new").unwrap();
-        assert_eq!(remap_key("omni/old/state/pose", Some(&r)), "omni/new/state/pose");
-        assert_eq!(remap_key("other/key", Some(&r)), "other/key");
-        assert_eq!(remap_key("omni/old/state/pose", None), "omni/old/state/pose");
+    fn key_filters_match_any_robot() {
+        let f = key_filters(&["twist".into()]).unwrap();
+        assert!(selected(&f, "omni/a/cmd/twist") && selected(&f, "omni/b/cmd/twist"));
+        assert!(!selected(&f, "omni/a/other"));
+        assert!(selected(&[], "omni/a/other"));
+        let f = key_filters(&["state/*".into(), "/demo/x".into()]).unwrap();
+        assert!(selected(&f, "omni/r/state/pose") && selected(&f, "demo/x"));
+        let err = key_filters(&["poze".into()]).unwrap_err().0;
+        assert!(err.contains("--keys") && err.contains("poze"), "{err}");
     }
 }

@@ -4,49 +4,24 @@
 use std::fmt::Write as _;
 
 use omni_protocol::codec::AnyMessage;
-use omni_protocol::{RobotName, Topic};
+use omni_protocol::{RobotName, RobotScope};
+use zenoh::key_expr::KeyExpr;
 
 use crate::BadInput;
 
-/// Short names for a robot's topics: `omni echo pose` is `omni echo state/pose`.
-pub const ALIASES: [(&str, Topic); 8] = [
-    ("pose", Topic::StatePose),
-    ("wheels", Topic::StateWheels),
-    ("twist", Topic::CmdTwist),
-    ("estop", Topic::CmdEStop),
-    ("wheel_duty", Topic::CmdWheelDuty),
-    ("goal", Topic::PlanGoal),
-    ("status", Topic::PlanStatus),
-    ("truth", Topic::SimTruth),
-];
+/// The key expression a command-line argument names under `scope`, checked against Zenoh's
+/// syntax: the rules (short names, topics, absolute keys) are [`omni_protocol::keys::key_arg`],
+/// shared by `echo`, `hz`, `record` and `replay --keys`.
+pub fn key_expr(arg: &str, scope: RobotScope<'_>) -> Result<KeyExpr<'static>, BadInput> {
+    let expr = omni_protocol::keys::key_arg(arg, scope).map_err(|e| BadInput(e.to_string()))?;
+    KeyExpr::try_from(expr.clone()).map_err(|e| {
+        BadInput(format!("{:?} -> {expr:?} is not a valid Zenoh key expression: {e}", arg.trim()))
+    })
+}
 
-/// The key expression a command-line argument names:
-/// * `omni/...` is taken as it is (wildcards allowed);
-/// * `/anything` is an absolute key expression without the leading slash;
-/// * a short name (`pose`, `twist`, ...) or a topic (`state/pose`) or any relative key
-///   expression (`state/*`, `**`) is under `omni/<robot>/`.
+/// The key expression a command-line argument names for `robot` (see [`key_expr`]).
 pub fn resolve_key(arg: &str, robot: &RobotName) -> Result<String, BadInput> {
-    let arg = arg.trim();
-    let expr = if arg.starts_with("omni/") || arg == "omni" {
-        arg.to_owned()
-    } else if let Some(abs) = arg.strip_prefix('/') {
-        abs.to_owned()
-    } else if let Some((_, topic)) = ALIASES.iter().find(|(a, _)| *a == arg) {
-        robot.key(*topic).to_string()
-    } else if arg.contains('/') || arg.contains('*') {
-        format!("omni/{robot}/{arg}")
-    } else {
-        let short: Vec<&str> = ALIASES.iter().map(|(a, _)| *a).collect();
-        return Err(BadInput(format!(
-            "{arg:?} is not a key: give a short name ({}), a topic such as state/pose, or a key \
-             expression such as omni/{robot}/**",
-            short.join(", ")
-        )));
-    };
-    zenoh::key_expr::KeyExpr::try_from(expr.clone()).map_err(|e| {
-        BadInput(format!("{arg:?} -> {expr:?} is not a valid Zenoh key expression: {e}"))
-    })?;
-    Ok(expr)
+    Ok(key_expr(arg, RobotScope::One(robot))?.to_string())
 }
 
 /// One sample as the tools see it.
