@@ -110,6 +110,7 @@ async fn replay(args: &Args, plan: &Survey, selection: &Selection<'_>) -> anyhow
             .map_err(|e| anyhow::anyhow!("cannot declare a publisher on {key}: {e}"))?;
         publishers.insert((key.clone(), encoding.clone()), p);
     }
+    wait_for_subscribers(publishers.values()).await;
     let progress = std::io::stderr().is_terminal();
     eprintln!(
         "replaying {} messages ({:.1} s recorded) from {}{}",
@@ -182,5 +183,24 @@ mod tests {
         assert!(selected(&f, "omni/r/state/pose") && selected(&f, "demo/x"));
         let err = key_filters(&["poze".into()]).unwrap_err().0;
         assert!(err.contains("--keys") && err.contains("poze"), "{err}");
+    }
+}
+
+/// How long a replay waits for its keys' subscribers to be known before it starts.
+const SUBSCRIBER_WAIT: Duration = Duration::from_secs(2);
+
+/// A session that has just opened does not know its subscribers yet, and a put before it does
+/// goes nowhere: the first samples of a fast replay would be lost. Wait (bounded) until every
+/// publisher has a match; keys nobody listens to just cost the wait.
+async fn wait_for_subscribers<'a>(
+    publishers: impl Iterator<Item = &'a zenoh::pubsub::Publisher<'static>>,
+) {
+    let deadline = tokio::time::Instant::now() + SUBSCRIBER_WAIT;
+    for p in publishers {
+        while !p.matching_status().await.is_ok_and(|m| m.matching())
+            && tokio::time::Instant::now() < deadline
+        {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
     }
 }
