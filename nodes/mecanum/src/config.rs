@@ -2,7 +2,8 @@
 //!
 //! Every node's config goes through [`load`] / [`parse`]: serde does the syntax and the types
 //! (unknown keys are refused by `deny_unknown_fields` on every config struct), then the type's
-//! [`Validate`] checks the values and the failing key is located in the source for the message.
+//! [`Validate`] checks the values, and the failing key is located by the spans of `toml`'s own
+//! parse ([`line_of_key`]) for the message.
 
 use std::fmt;
 use std::path::Path;
@@ -90,57 +91,36 @@ fn line_of_offset(text: &str, offset: usize) -> usize {
     text[..offset.min(text.len())].matches('\n').count() + 1
 }
 
-/// The 1-based line that sets the dotted `key` (`[table]` headers, `[[array]]` headers and
-/// dotted keys are understood; an array index in `key` such as `waypoints.2` points at the
-/// line holding the array's third element when elements sit one per line).
+/// The 1-based line that sets the dotted `key`, from the spans of `toml`'s own parse (so a `#`
+/// or a `=` inside a string, quoted keys and inline tables are read as TOML reads them). A
+/// numeric component indexes an array: `waypoints.2` is the line of the array's third element.
+/// When the key is not written in full (a value left at its default), the line of the deepest
+/// part that is; `None` when not even its first part is, or the text is not TOML.
 pub fn line_of_key(text: &str, key: &str) -> Option<usize> {
-    let mut table = String::new();
-    // Inside a multi-line array: its dotted path and how many element lines came so far.
-    let mut array: Option<(String, usize)> = None;
-    for (n, raw) in text.lines().enumerate() {
-        let line = raw.split('#').next().unwrap_or("").trim();
-        if line.is_empty() {
-            continue;
-        }
-        if let Some((path, seen)) = &mut array {
-            if line.starts_with(']') {
-                array = None;
-                continue;
-            }
-            let index = key.strip_prefix(path.as_str()).and_then(|r| r.strip_prefix('.'));
-            if index.and_then(|i| i.split('.').next()?.parse::<usize>().ok()) == Some(*seen) {
-                return Some(n + 1);
-            }
-            *seen += 1;
-            continue;
-        }
-        if let Some(header) = line.strip_prefix('[') {
-            table = unquote_path(header.trim_start_matches('[').trim_end_matches(']'));
-            if table == key {
-                return Some(n + 1);
-            }
-        } else if let Some((k, v)) = line.split_once('=') {
-            let k = unquote_path(k);
-            let full = if table.is_empty() { k } else { format!("{table}.{k}") };
-            let v = v.trim();
-            if full == key {
-                return Some(n + 1);
-            }
-            if v.starts_with('[') && !v.ends_with(']') {
-                array = Some((full, 0));
-            } else if key.starts_with(&format!("{full}.")) {
-                return Some(n + 1);
-            }
-        }
+    let doc = toml::de::DeTable::parse(text).ok()?;
+    let mut table = Some(doc.get_ref());
+    let mut array: Option<&toml::de::DeArray> = None;
+    let mut found: Option<std::ops::Range<usize>> = None;
+    for part in key.split('.') {
+        // A key's own span for a table entry, the element's for an array element.
+        let value = if let Some(t) = table {
+            let Some((k, v)) = t.get_key_value(part) else { break };
+            found = Some(k.span());
+            v
+        } else if let Some(a) = array {
+            let Some(v) = part.parse::<usize>().ok().and_then(|i| a.get(i)) else { break };
+            found = Some(v.span());
+            v
+        } else {
+            break;
+        };
+        (table, array) = match value.get_ref() {
+            toml::de::DeValue::Table(t) => (Some(t), None),
+            toml::de::DeValue::Array(a) => (None, Some(a)),
+            _ => (None, None),
+        };
     }
-    None
-}
-
-fn unquote_path(p: &str) -> String {
-    p.split('.')
-        .map(|c| c.trim().trim_matches('"').trim_matches('\''))
-        .collect::<Vec<_>>()
-        .join(".")
+    found.map(|span| line_of_offset(text, span.start))
 }
 
 #[cfg(test)]
@@ -158,5 +138,64 @@ mod tests {
         assert_eq!(line_of_key(text, "course.waypoints.1"), Some(11));
         assert_eq!(line_of_key(text, "course.scale"), Some(13));
         assert_eq!(line_of_key(text, "nope"), None);
+        // Written only in part: the deepest part that is.
+        assert_eq!(line_of_key(text, "wheels.fl.gain_rad_s_per_duty"), Some(3));
+    }
+
+    #[test]
+    fn a_hash_or_an_equals_sign_inside_a_string_is_not_a_comment_or_a_key() {
+        let text = "name = \"robot # 1\" # the name\nnote = \"a = b\"\n[wheels.fl]\nport = \"#3\"\nsign = 1\n";
+        assert_eq!(line_of_key(text, "note"), Some(2));
+        assert_eq!(line_of_key(text, "wheels.fl.port"), Some(4));
+        assert_eq!(line_of_key(text, "wheels.fl.sign"), Some(5));
+    }
+
+    #[test]
+    fn arrays_of_tables_and_inline_tables_are_found() {
+        let text = "[[process]]\nname = \"a\"\n\n[[process]]\nname = \"b\"\nargs = []\n\
+                    point = { x = 1, y = 2 }\n";
+        assert_eq!(line_of_key(text, "process.1.args"), Some(6));
+        assert_eq!(line_of_key(text, "process.1.name"), Some(5));
+        assert_eq!(line_of_key(text, "process.0.name"), Some(2));
+        assert_eq!(line_of_key(text, "process.1.point.y"), Some(7));
+    }
+
+    /// A config whose check fails on a key written after a string holding `#`: a finder that
+    /// cuts each line at its first `#` reads `tags = ["` as the start of a multi-line array and
+    /// loses every line after it.
+    #[derive(Debug, serde::Deserialize)]
+    struct Named {
+        name: String,
+        #[serde(default)]
+        tags: Vec<String>,
+        #[serde(default)]
+        limits: Limits,
+    }
+
+    #[derive(Debug, Default, serde::Deserialize)]
+    struct Limits {
+        speed: f64,
+    }
+
+    impl Validate for Named {
+        fn validate(&self) -> Result<(), Invalid> {
+            if self.limits.speed < 0.0 {
+                return Err(Invalid::new("limits.speed", "must be >= 0"));
+            }
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_bad_key_after_a_hash_in_a_string_names_its_line() {
+        let text = "name = \"#1\"\ntags = [\"#a\", \"b\"]\n[limits]\nspeed = -1 # bad\n";
+        let err = parse::<Named>("n.toml", text).unwrap_err();
+        assert_eq!(err.to_string(), "n.toml:4: limits.speed: must be >= 0");
+        assert_eq!(err.line, Some(4));
+        let inline = "name = 'a # b'\nlimits = { speed = -2 }\n";
+        let err = parse::<Named>("n.toml", inline).unwrap_err();
+        assert_eq!(err.to_string(), "n.toml:2: limits.speed: must be >= 0");
+        let ok = parse::<Named>("n.toml", "name = \"x\"\ntags = [\"#\"]\n").unwrap();
+        assert_eq!((ok.name.as_str(), ok.tags.len()), ("x", 1));
     }
 }
