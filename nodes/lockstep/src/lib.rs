@@ -14,12 +14,15 @@
 //!
 //! So each goal change costs one tick, as a status -> planner -> goal round trip does between
 //! processes, and the tick on which the controller reports `Reached` commands zero.
+//!
+//! A [`CourseTracker`] watches the goals and statuses and scores each waypoint visit, as it
+//! does for `omni demo` across processes.
 
 use omni_controller::{Controller, ControllerParams};
 use omni_estimator::Estimator;
 use omni_mecanum::RobotConfig;
-use omni_planner::{Course, Planner};
-use omni_protocol::{GoalState, GoalStatus, Pose2, Twist2};
+use omni_planner::{Course, CourseTracker, Planner};
+use omni_protocol::{GoalStatus, Pose2, Twist2};
 use omni_simulator::{PlantConfig, SimulatorCore};
 
 /// Everything a run needs.
@@ -51,23 +54,8 @@ pub struct StepRow {
     pub status: GoalStatus,
 }
 
-/// One visit of one waypoint.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct WaypointResult {
-    /// Position in the course, 0-based.
-    pub index: usize,
-    pub loop_index: u32,
-    pub goal_id: u32,
-    pub goal: Pose2,
-    /// Ticks the controller spent driving to it (status `Active`): the seed's count of
-    /// `move_to` calls.
-    pub steps: u64,
-    pub reached: bool,
-    /// The estimate on the tick the controller reported `Reached` (or the last one).
-    pub estimate: Pose2,
-    /// The true pose then.
-    pub truth: Pose2,
-}
+/// One visit of one waypoint (scored by the [`CourseTracker`]).
+pub use omni_planner::WaypointResult;
 
 /// A run's result.
 #[derive(Debug, Clone, PartialEq)]
@@ -95,7 +83,7 @@ pub struct Lockstep {
     tick: u64,
     truth: Pose2,
     last_status: Option<GoalStatus>,
-    waypoints: Vec<WaypointResult>,
+    tracker: CourseTracker,
     refused: u64,
 }
 
@@ -107,6 +95,7 @@ impl Lockstep {
     pub fn new(setup: &Setup) -> Self {
         let planner = Planner::new(&setup.course);
         let reserve = planner.total_goals().unwrap_or(RESERVE_WAYPOINTS).min(RESERVE_WAYPOINTS);
+        let tracker = CourseTracker::with_capacity(&setup.course, reserve as usize);
         Self {
             planner,
             controller: Controller::new(setup.controller),
@@ -117,13 +106,18 @@ impl Lockstep {
             tick: 0,
             truth: setup.initial,
             last_status: None,
-            waypoints: Vec::with_capacity(reserve as usize),
+            tracker,
             refused: 0,
         }
     }
 
     pub fn planner(&self) -> &Planner {
         &self.planner
+    }
+
+    /// The waypoint visits so far.
+    pub fn tracker(&self) -> &CourseTracker {
+        &self.tracker
     }
 
     /// Ticks run so far.
@@ -143,34 +137,16 @@ impl Lockstep {
         if plan.done {
             return None;
         }
+        self.tracker.on_estimate(estimate.pose);
+        self.tracker.on_truth(self.truth);
         if plan.changed
             && let Some(goal) = plan.goal
         {
             self.controller.on_goal(&goal);
-            self.waypoints.push(WaypointResult {
-                index: plan.index,
-                loop_index: plan.loop_index,
-                goal_id: goal.id,
-                goal: goal.pose,
-                steps: 0,
-                reached: false,
-                estimate: estimate.pose,
-                truth: self.truth,
-            });
+            self.tracker.on_goal(&goal, t);
         }
         let out = self.controller.step(t);
-        if let Some(w) = self.waypoints.last_mut()
-            && w.goal_id == out.status.id
-            && !w.reached
-        {
-            match out.status.state {
-                GoalState::Active => w.steps += 1,
-                GoalState::Reached => w.reached = true,
-                GoalState::Aborted => {}
-            }
-            w.estimate = estimate.pose;
-            w.truth = self.truth;
-        }
+        self.tracker.on_status(&out.status, t);
         self.last_status = Some(out.status);
         if self.sim.on_twist(out.twist, t).is_err() {
             self.refused += 1;
@@ -211,7 +187,7 @@ impl Lockstep {
             sim_time_s: end_s,
             completed,
             refused: self.refused,
-            waypoints: self.waypoints,
+            waypoints: self.tracker.into_results(),
         }
     }
 }

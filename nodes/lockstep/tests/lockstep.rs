@@ -271,6 +271,10 @@ fn loops_run_the_course_again() {
     let ids: Vec<u32> = ours.waypoints.iter().map(|w| w.goal_id).collect();
     assert_eq!(ids, (1..=18).collect::<Vec<_>>());
     assert_eq!(ours.waypoints[17].loop_index, 2);
+    for (i, w) in ours.waypoints.iter().enumerate() {
+        assert_eq!((w.index, w.loop_index), (i % 6, (i / 6) as u32), "visit {i}");
+        assert!(w.finished_s.is_some_and(|t| t > w.issued_s) && !w.aborted, "visit {i}");
+    }
     assert!(ours.waypoints.iter().all(|w| w.reached && distance(w.truth, w.goal) < 0.01));
 }
 

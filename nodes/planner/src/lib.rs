@@ -9,8 +9,13 @@
 //!
 //! A course file (`configs/courses/*.toml`) is a [`Course`], loaded with
 //! [`omni_mecanum::config::load`] so every error names the file, the key and the line.
+//!
+//! [`CourseTracker`] follows the same ids from the outside and scores each waypoint visit.
 
 pub mod shell;
+pub mod tracker;
+
+pub use tracker::{CourseTracker, Progress, WaypointResult};
 
 use std::fmt;
 
