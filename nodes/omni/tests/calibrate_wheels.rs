@@ -9,9 +9,8 @@ use std::fmt::Write as _;
 
 use calibrate_support::{Noise, Scratch, omni, repo, stderr, stdout};
 use omni::calibrate::figure::wheels_svg;
-use omni::calibrate::wheels::{
-    WheelFormat, WheelUpdate, fit_wheels, parse_wheel_csv, update_robot_toml,
-};
+use omni::calibrate::robot_toml::{WheelUpdate, update_robot_toml};
+use omni::calibrate::wheels::{WheelFormat, fit_wheels, parse_wheel_csv};
 use omni_mecanum::RobotConfig;
 use omni_protocol::Wheel;
 

@@ -19,6 +19,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use omni_mecanum::Geometry;
 use omni_mecanum::fit::{Estimate, GeometryFit, MotionSample, fit_geometry};
+use serde::Deserialize;
 use serde_json::json;
 
 use super::csv::{self, Table};
@@ -73,25 +74,16 @@ const OMEGA_COLUMNS: [&str; 4] = ["omega_fl", "omega_fr", "omega_rl", "omega_rr"
 /// Parses a geometry CSV; every error names the line (and the column for a cell).
 pub fn parse_geometry_csv(origin: &str, text: &str) -> Result<Vec<Run>, BadInput> {
     let table = csv::parse(origin, text)?;
-    let omega_cols = [
-        table.require(OMEGA_COLUMNS[0])?,
-        table.require(OMEGA_COLUMNS[1])?,
-        table.require(OMEGA_COLUMNS[2])?,
-        table.require(OMEGA_COLUMNS[3])?,
-    ];
-    let omegas = |row: &csv::Row| -> Result<[f64; 4], BadInput> {
-        let mut w = [0.0; 4];
-        for (w, &c) in w.iter_mut().zip(&omega_cols) {
-            *w = table.number(row, c)?;
-        }
-        Ok(w)
-    };
+    for name in OMEGA_COLUMNS {
+        table.require(name)?;
+    }
     let mut runs = Vec::with_capacity(table.rows.len());
     if let Some(kind_col) = table.column("kind") {
-        let amount_col = table.require("distance_or_angle")?;
+        table.require("distance_or_angle")?;
         let seconds_col = table.require("seconds")?;
         for row in &table.rows {
-            let kind = match table.text(row, kind_col) {
+            let r: TimedRow = table.get(row)?;
+            let kind = match r.kind.as_str() {
                 "straight" => RunKind::Straight,
                 "sideways" => RunKind::Sideways,
                 "rotation" => RunKind::Rotation,
@@ -105,17 +97,16 @@ pub fn parse_geometry_csv(origin: &str, text: &str) -> Result<Vec<Run>, BadInput
                     ));
                 }
             };
-            let amount = table.number(row, amount_col)?;
-            let seconds = table.number(row, seconds_col)?;
-            if seconds <= 0.0 {
+            if r.seconds <= 0.0 {
                 return Err(table.cell_error(
                     row,
                     seconds_col,
-                    format!("{seconds} is not a positive time"),
+                    format!("{} is not a positive time", r.seconds),
                 ));
             }
-            let rate = amount / seconds;
-            let mut sample = MotionSample { omega_rad_s: omegas(row)?, ..Default::default() };
+            let rate = r.distance_or_angle / r.seconds;
+            let omega_rad_s = [r.omega_fl, r.omega_fr, r.omega_rl, r.omega_rr];
+            let mut sample = MotionSample { omega_rad_s, ..Default::default() };
             match kind {
                 RunKind::Straight => sample.vx_m_s = Some(rate),
                 RunKind::Sideways => sample.vy_m_s = Some(rate),
@@ -124,8 +115,7 @@ pub fn parse_geometry_csv(origin: &str, text: &str) -> Result<Vec<Run>, BadInput
             runs.push(Run { line: row.line, kind: Some(kind), sample });
         }
     } else {
-        let motion_cols = [table.column("vx"), table.column("vy"), table.column("wz")];
-        if motion_cols.iter().all(Option::is_none) {
+        if ["vx", "vy", "wz"].iter().all(|c| table.column(c).is_none()) {
             return Err(BadInput(format!(
                 "{origin}:{}: missing column: the measured motion needs at least one of \"vx\", \
                  \"vy\", \"wz\" (or use kind,distance_or_angle,seconds); the header has: {}",
@@ -133,15 +123,13 @@ pub fn parse_geometry_csv(origin: &str, text: &str) -> Result<Vec<Run>, BadInput
                 table.columns.join(",")
             )));
         }
-        let measured = |row: &csv::Row, i: usize| -> Result<Option<f64>, BadInput> {
-            motion_cols[i].map_or(Ok(None), |c| table.optional_number(row, c))
-        };
         for row in &table.rows {
+            let r: MeasuredRow = table.get(row)?;
             let sample = MotionSample {
-                omega_rad_s: omegas(row)?,
-                vx_m_s: measured(row, 0)?,
-                vy_m_s: measured(row, 1)?,
-                wz_rad_s: measured(row, 2)?,
+                omega_rad_s: [r.omega_fl, r.omega_fr, r.omega_rl, r.omega_rr],
+                vx_m_s: r.vx,
+                vy_m_s: r.vy,
+                wz_rad_s: r.wz,
             };
             if sample.vx_m_s.is_none() && sample.vy_m_s.is_none() && sample.wz_rad_s.is_none() {
                 return Err(no_motion(&table, row));
@@ -153,6 +141,34 @@ pub fn parse_geometry_csv(origin: &str, text: &str) -> Result<Vec<Run>, BadInput
         return Err(BadInput(format!("{origin}: no runs after the header")));
     }
     Ok(runs)
+}
+
+// The wheel speeds are written out in each row type: the `csv` crate cannot deserialize numbers
+// through `#[serde(flatten)]`.
+
+/// A row of `kind,distance_or_angle,seconds,omega_fl,omega_fr,omega_rl,omega_rr`.
+#[derive(Deserialize)]
+struct TimedRow {
+    kind: String,
+    distance_or_angle: f64,
+    seconds: f64,
+    omega_fl: f64,
+    omega_fr: f64,
+    omega_rl: f64,
+    omega_rr: f64,
+}
+
+/// A row of `omega_fl,omega_fr,omega_rl,omega_rr,vx,vy,wz`; an empty or missing motion cell was
+/// not measured.
+#[derive(Deserialize)]
+struct MeasuredRow {
+    omega_fl: f64,
+    omega_fr: f64,
+    omega_rl: f64,
+    omega_rr: f64,
+    vx: Option<f64>,
+    vy: Option<f64>,
+    wz: Option<f64>,
 }
 
 fn no_motion(table: &Table, row: &csv::Row) -> BadInput {

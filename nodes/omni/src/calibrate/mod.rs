@@ -13,6 +13,7 @@
 pub mod csv;
 pub mod figure;
 pub mod geometry;
+pub mod robot_toml;
 pub mod sweep;
 pub mod wheels;
 

@@ -10,17 +10,18 @@
 
 use std::f64::consts::TAU;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use omni_mecanum::RobotConfig;
 use omni_mecanum::calibration::MEGAPI_MAX_DUTY;
 use omni_mecanum::fit::{DutySample, WheelFit, WheelModel, fit_wheel};
 use omni_protocol::Wheel;
+use serde::Deserialize;
 use serde_json::json;
 
 use super::csv::{self, Table, line_list};
 use super::figure;
+use super::robot_toml::{WheelUpdate, update_robot_toml, write_atomically};
 use crate::BadInput;
 
 /// `omni calibrate wheels FILE.csv [--plot OUT.svg] [--json] [--write ROBOT.toml]`
@@ -70,8 +71,7 @@ pub struct WheelData {
 /// Parses a wheel measurement CSV; every error names the line (and the column for a cell).
 pub fn parse_wheel_csv(origin: &str, text: &str) -> Result<WheelData, BadInput> {
     let table = csv::parse(origin, text)?;
-    let wheel_col = table.require("wheel")?;
-    let duty_col = table.require("duty")?;
+    let columns = (table.require("wheel")?, table.require("duty")?);
     let omega_col = table.column("omega_rad_s");
     let revolutions_col = table.column("revolutions");
     // Where the speed comes from: its own column, or revolutions over seconds.
@@ -82,7 +82,7 @@ pub fn parse_wheel_csv(origin: &str, text: &str) -> Result<WheelData, BadInput> 
                 table.header_line
             )));
         }
-        (Some(omega), None) => Speed::Omega(omega),
+        (Some(_), None) => Speed::Omega,
         (None, Some(revolutions)) => Speed::Revolutions(revolutions, table.require("seconds")?),
         (None, None) => {
             return Err(BadInput(format!(
@@ -94,33 +94,31 @@ pub fn parse_wheel_csv(origin: &str, text: &str) -> Result<WheelData, BadInput> 
         }
     };
     let format = match speed {
-        Speed::Omega(_) => WheelFormat::Omega,
+        Speed::Omega => WheelFormat::Omega,
         Speed::Revolutions(..) => WheelFormat::Revolutions,
     };
     let mut points = Vec::with_capacity(table.rows.len());
     for row in &table.rows {
-        let name = table.text(row, wheel_col);
-        let wheel = Wheel::from_short(name).ok_or_else(|| {
-            table.cell_error(
-                row,
-                wheel_col,
-                format!("unknown wheel \"{name}\" (expected fl, fr, rl or rr)"),
-            )
-        })?;
-        let duty = table.number(row, duty_col)?;
-        let max = f64::from(MEGAPI_MAX_DUTY);
-        if duty.abs() > max {
-            return Err(table.cell_error(
-                row,
-                duty_col,
-                format!("duty {duty} is outside -{max}..{max}"),
-            ));
-        }
-        let omega_rad_s = match speed {
-            Speed::Omega(c) => table.number(row, c)?,
-            Speed::Revolutions(rc, sc) => omega_from_revolutions(&table, row, duty, rc, sc)?,
+        let (wheel, sample) = match speed {
+            Speed::Omega => {
+                let r: OmegaRow = table.get(row)?;
+                let (wheel, duty) = wheel_and_duty(&table, row, columns, &r.wheel, r.duty)?;
+                (wheel, DutySample { duty, omega_rad_s: r.omega_rad_s })
+            }
+            Speed::Revolutions(revolutions_col, seconds_col) => {
+                let r: RevolutionsRow = table.get(row)?;
+                let (wheel, duty) = wheel_and_duty(&table, row, columns, &r.wheel, r.duty)?;
+                let omega_rad_s = omega_from_revolutions(
+                    &table,
+                    row,
+                    duty,
+                    (revolutions_col, r.revolutions),
+                    (seconds_col, r.seconds),
+                )?;
+                (wheel, DutySample { duty, omega_rad_s })
+            }
         };
-        points.push(WheelPoint { wheel, line: row.line, sample: DutySample { duty, omega_rad_s } });
+        points.push(WheelPoint { wheel, line: row.line, sample });
     }
     if points.is_empty() {
         return Err(BadInput(format!("{origin}: no measurements after the header")));
@@ -128,21 +126,65 @@ pub fn parse_wheel_csv(origin: &str, text: &str) -> Result<WheelData, BadInput> 
     Ok(WheelData { origin: origin.to_owned(), format, points })
 }
 
-/// Column indices of the speed, per format.
+/// The row's wheel, and its duty checked against the MegaPi's range; `columns` are those of
+/// the wheel and the duty.
+fn wheel_and_duty(
+    table: &Table,
+    row: &csv::Row,
+    (wheel_col, duty_col): (usize, usize),
+    name: &str,
+    duty: f64,
+) -> Result<(Wheel, f64), BadInput> {
+    let wheel = Wheel::from_short(name).ok_or_else(|| {
+        table.cell_error(
+            row,
+            wheel_col,
+            format!("unknown wheel \"{name}\" (expected fl, fr, rl or rr)"),
+        )
+    })?;
+    let max = f64::from(MEGAPI_MAX_DUTY);
+    if duty.abs() > max {
+        return Err(table.cell_error(
+            row,
+            duty_col,
+            format!("duty {duty} is outside -{max}..{max}"),
+        ));
+    }
+    Ok((wheel, duty))
+}
+
+/// A row of `wheel,duty,omega_rad_s`.
+#[derive(Deserialize)]
+struct OmegaRow {
+    wheel: String,
+    duty: f64,
+    omega_rad_s: f64,
+}
+
+/// A row of `wheel,duty,revolutions,seconds`.
+#[derive(Deserialize)]
+struct RevolutionsRow {
+    wheel: String,
+    duty: f64,
+    revolutions: f64,
+    seconds: f64,
+}
+
+/// Where the speed comes from: its own column, or the columns of revolutions and seconds.
 #[derive(Clone, Copy)]
 enum Speed {
-    Omega(usize),
+    Omega,
     Revolutions(usize, usize),
 }
 
+/// `omega = 2 pi revolutions / seconds`, its sign the duty's; each is `(column, value)`.
 fn omega_from_revolutions(
     table: &Table,
     row: &csv::Row,
     duty: f64,
-    revolutions_col: usize,
-    seconds_col: usize,
+    (revolutions_col, revolutions): (usize, f64),
+    (seconds_col, seconds): (usize, f64),
 ) -> Result<f64, BadInput> {
-    let revolutions = table.number(row, revolutions_col)?;
     if revolutions < 0.0 {
         return Err(table.cell_error(
             row,
@@ -152,7 +194,6 @@ fn omega_from_revolutions(
             ),
         ));
     }
-    let seconds = table.number(row, seconds_col)?;
     if seconds <= 0.0 {
         return Err(table.cell_error(
             row,
@@ -307,88 +348,6 @@ pub fn report_json(data: &WheelData, results: &[WheelResult]) -> serde_json::Val
             WheelFormat::Revolutions => "revolutions_seconds",
         },
         "wheels": wheels,
-    })
-}
-
-/// Rounds to `digits` significant digits: a calibration is not known to 15 of them, and the
-/// file should read like one a person wrote.
-pub fn round_significant(x: f64, digits: i32) -> f64 {
-    if x == 0.0 || !x.is_finite() {
-        return x;
-    }
-    let scale = 10f64.powi(digits - 1 - x.abs().log10().floor() as i32);
-    (x * scale).round() / scale
-}
-
-/// What `--write` puts into robot.toml for one wheel.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct WheelUpdate {
-    pub wheel: Wheel,
-    pub gain_rad_s_per_duty: f64,
-    pub dead_zone_duty: f64,
-}
-
-impl WheelUpdate {
-    /// The fit, rounded as written: gain to 6 significant digits, dead zone to 0.1 duty.
-    pub fn from_result(r: &WheelResult) -> WheelUpdate {
-        WheelUpdate {
-            wheel: r.wheel,
-            gain_rad_s_per_duty: round_significant(r.fit.dead_zone.gain_rad_s_per_duty, 6),
-            dead_zone_duty: (r.fit.dead_zone.dead_zone_duty * 10.0).round() / 10.0,
-        }
-    }
-}
-
-/// Returns `text` (a robot.toml named `origin`) with the wheels' gains and dead zones replaced,
-/// every other byte kept (comments after a replaced value too). Both the input and the result
-/// must be valid robot configs.
-pub fn update_robot_toml(origin: &str, text: &str, updates: &[WheelUpdate]) -> Result<String> {
-    omni_mecanum::config::parse::<RobotConfig>(origin, text)?;
-    let mut doc: toml_edit::DocumentMut =
-        text.parse().map_err(|e| BadInput(format!("{origin}: {e}")))?;
-    for u in updates {
-        let table = doc
-            .get_mut("wheels")
-            .and_then(|w| w.get_mut(u.wheel.short()))
-            .and_then(toml_edit::Item::as_table_like_mut)
-            .ok_or_else(|| {
-                BadInput(format!("{origin}: no [wheels.{}] table to update", u.wheel))
-            })?;
-        set_number(table, "gain_rad_s_per_duty", u.gain_rad_s_per_duty);
-        set_number(table, "dead_zone_duty", u.dead_zone_duty);
-    }
-    let out = doc.to_string();
-    omni_mecanum::config::parse::<RobotConfig>(origin, &out)
-        .context("the updated robot.toml would not be valid; nothing written")?;
-    Ok(out)
-}
-
-/// Replaces a value keeping its decoration (the spaces and the comment around it).
-fn set_number(table: &mut dyn toml_edit::TableLike, key: &str, v: f64) {
-    match table.get_mut(key).and_then(toml_edit::Item::as_value_mut) {
-        Some(old) => {
-            let decor = old.decor().clone();
-            *old = toml_edit::Value::from(v);
-            *old.decor_mut() = decor;
-        }
-        None => {
-            table.insert(key, toml_edit::value(v));
-        }
-    }
-}
-
-/// Writes `text` to `path` by renaming a sibling temporary file, so a crash never leaves half a
-/// robot.toml.
-pub fn write_atomically(path: &Path, text: &str) -> Result<()> {
-    let file_name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{file_name}.calibrate-{}.tmp", std::process::id()));
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    if let Ok(meta) = std::fs::metadata(path) {
-        let _ = std::fs::set_permissions(&tmp, meta.permissions());
-    }
-    std::fs::rename(&tmp, path).with_context(|| {
-        let _ = std::fs::remove_file(&tmp);
-        format!("cannot replace {}", path.display())
     })
 }
 

@@ -2,4 +2,5 @@
 
 pub mod demo;
 pub mod launch;
+pub mod proc_stats;
 pub mod simulate;

@@ -1,0 +1,209 @@
+//! `omni demo`: the whole stack in simulation on this machine. A router and every node as a
+//! separate process (`configs/launch/sim.toml`), plus a recorder; the demo itself watches over
+//! Zenoh like any other tool: one line per waypoint reached, a live status line, and at the end
+//! the same table (or `--json` object) as `omni simulate`, a trajectory plot and an MCAP file.
+//!
+//! This module starts and stops the stack; [`watch`] follows the run (scored by the
+//! `CourseTracker`), [`ui`] shows it, and `--stats` measures the nodes with
+//! [`crate::run::proc_stats`].
+
+pub mod ui;
+pub mod watch;
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use omni_mecanum::config;
+use omni_planner::Planner;
+use omni_protocol::Pose2;
+use omni_runtime::{CommonArgs, Node, ZenohArgs};
+use tokio::sync::mpsc;
+
+use crate::configs;
+use crate::plot::TrajectoryPlot;
+use crate::run::launch::{self, LaunchFile, Outcome as LaunchOutcome};
+use crate::run::{proc_stats, simulate};
+use ui::Screen;
+use watch::Watch;
+
+/// The shipped launch file the demo runs.
+pub const SIM_LAUNCH: &str = include_str!("../../../../../configs/launch/sim.toml");
+
+/// The liveliness name the demo declares once it listens; the planner waits for it.
+const WATCHER: &str = "demo";
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The course (default: the built-in configs/courses/seed-sim.toml).
+    #[arg(long, value_name = "FILE")]
+    pub course: Option<PathBuf>,
+    /// Controller parameters (default: the built-in configs/controller/default.toml).
+    #[arg(long, value_name = "FILE")]
+    pub controller: Option<PathBuf>,
+    /// The simulated plant (default: the built-in configs/plants/ideal.toml).
+    #[arg(long, value_name = "FILE")]
+    pub plant: Option<PathBuf>,
+    /// The robot (default: the built-in configs/robot.toml).
+    #[arg(long, value_name = "FILE")]
+    pub robot_config: Option<PathBuf>,
+    /// Print one JSON object (the shape of `omni simulate --json`) instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Trajectory plot (.svg or .png).
+    #[arg(long, value_name = "FILE", default_value = "omni-demo.svg")]
+    pub plot: PathBuf,
+    /// MCAP recording of every key of the robot.
+    #[arg(long, value_name = "FILE", default_value = "omni-demo.mcap")]
+    pub record: PathBuf,
+    /// Do not record.
+    #[arg(long)]
+    pub no_record: bool,
+    /// Robot name.
+    #[arg(long, default_value = "robot")]
+    pub robot: String,
+    /// Where the router listens (the nodes connect there).
+    #[arg(long, default_value = omni_runtime::args::DEFAULT_ROUTER)]
+    pub endpoint: String,
+    /// Show every node's log lines (default: warnings and errors only).
+    #[arg(long, short)]
+    pub verbose: bool,
+    /// After the course, measure each node's memory and idle CPU for this many seconds.
+    #[arg(long, value_name = "SECONDS")]
+    pub stats: Option<f64>,
+    /// Give up after this long, seconds.
+    #[arg(long, default_value_t = 600.0)]
+    pub timeout_s: f64,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    omni_runtime::logging::init();
+    let started = Instant::now();
+    let course = configs::course(args.course.as_deref())?;
+    // Load every file here first: a typo is one clear error, before any process starts.
+    configs::controller(args.controller.as_deref())?;
+    configs::plant(args.plant.as_deref())?;
+    configs::robot(args.robot_config.as_deref())?;
+    let waypoints: Vec<_> = Planner::new(&course).goals().iter().map(|g| g.0).collect();
+
+    let mut file: LaunchFile = config::parse("<built-in configs/launch/sim.toml>", SIM_LAUNCH)?;
+    file.settings.robot = args.robot.clone();
+    file.settings.endpoint = args.endpoint.clone();
+    let path = |p: &PathBuf| p.display().to_string();
+    if let Some(p) = &args.course {
+        file.set_arg("planner", "--course", &path(p))?;
+    }
+    if let Some(p) = &args.controller {
+        file.set_arg("controller", "--controller", &path(p))?;
+    }
+    if let Some(p) = &args.plant {
+        file.set_arg("simulator", "--plant", &path(p))?;
+    }
+    if let Some(p) = &args.robot_config {
+        file.set_arg("simulator", "--robot-config", &path(p))?;
+        file.set_arg("estimator", "--robot-config", &path(p))?;
+    }
+    if !args.no_record {
+        // The recorder is one more process, started right after the router.
+        file.processes.insert(
+            1,
+            launch::ProcessSpec {
+                name: "record".into(),
+                args: vec!["record".into(), "-o".into(), path(&args.record)],
+                delay_s: 0.0,
+                required: false,
+                until_exit: false,
+            },
+        );
+    }
+    // The demo ends the launch itself once it has seen the last waypoint reached (and, with
+    // --stats, measured the idle nodes); the planner exiting at the end is expected. The course
+    // starts only once the demo is listening, so it sees every goal from the first.
+    for p in file.processes.iter_mut().filter(|p| p.name == "planner") {
+        p.until_exit = false;
+    }
+    file.set_arg("planner", "--wait-for", WATCHER)?;
+    let common = CommonArgs {
+        robot: omni_protocol::RobotName::new(&args.robot)?,
+        zenoh: ZenohArgs { connect: vec![args.endpoint.clone()], ..Default::default() },
+    };
+
+    omni_runtime::block_on(async move {
+        let logs = child_logs(args.verbose);
+        let launched = launch::start(file, logs).await.context("starting the stack")?;
+        let pids = launched.pids();
+        let node = Node::start("demo-watch", &common).await?;
+        let watch = Watch::new(&course, started);
+        let (done_tx, mut done_rx) = mpsc::channel::<Watch>(1);
+        let timeout = Duration::from_secs_f64(args.timeout_s);
+        let stats_s = args.stats;
+        let screen = Screen::for_stdout(args.json);
+        let watcher = async move {
+            match watch.run(&node, WATCHER, screen, timeout).await {
+                Ok(watch) => {
+                    if let Some(s) = stats_s {
+                        let stats = proc_stats::measure(&pids, s).await;
+                        print!("{}", proc_stats::table(&stats, "idle CPU"));
+                    }
+                    let _ = done_tx.send(watch).await;
+                }
+                Err(e) => eprintln!("demo: {e:#}"),
+            }
+            node.close("done").await;
+        };
+        let outcome = launched.supervise(watcher).await?;
+        let watch = done_rx.try_recv().ok();
+        match (outcome, watch) {
+            (LaunchOutcome::Interrupted, _) => anyhow::bail!("interrupted"),
+            (_, Some(watch)) if watch.done() => finish(&watch, &waypoints, &args, started),
+            (_, Some(watch)) => {
+                finish(&watch, &waypoints, &args, started)?;
+                anyhow::bail!("the course did not finish within {:.0} s", args.timeout_s)
+            }
+            (_, None) => anyhow::bail!("the stack stopped before the course was done"),
+        }
+    })?
+}
+
+/// Child log lines: all with --verbose, else warnings and errors.
+fn child_logs(verbose: bool) -> mpsc::UnboundedSender<String> {
+    let (tx, mut rx) = mpsc::unbounded_channel::<String>();
+    tokio::spawn(async move {
+        while let Some(line) = rx.recv().await {
+            if verbose
+                || line.contains("WARN")
+                || line.contains("ERROR")
+                || line.contains("] error:")
+            {
+                eprintln!("{line}");
+            }
+        }
+    });
+    tx
+}
+
+fn finish(watch: &Watch, waypoints: &[Pose2], args: &Args, started: Instant) -> Result<()> {
+    let outcome = watch.outcome();
+    let wall_time_s = started.elapsed().as_secs_f64();
+    let plot = TrajectoryPlot {
+        title: "omni demo".into(),
+        samples: watch.samples.clone(),
+        waypoints: waypoints.to_vec(),
+    };
+    crate::plot::write_trajectory(&args.plot, &plot)
+        .with_context(|| format!("writing the plot {}", args.plot.display()))?;
+    if args.json {
+        simulate::print_json(&outcome, wall_time_s)?;
+    } else {
+        simulate::print_waypoints(&outcome);
+        println!("wall time {wall_time_s:.1} s");
+        if let Some(s) = watch.first_motion_s {
+            println!("first motion command {s:.2} s after start");
+        }
+        println!("plot: {}", args.plot.display());
+        if !args.no_record {
+            println!("recording: {} (omni info {0})", args.record.display());
+        }
+    }
+    Ok(())
+}
