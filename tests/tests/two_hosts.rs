@@ -100,16 +100,12 @@ fn namespaces_carry_authenticated_zenoh_between_the_hosts() {
 /// forward twist (the left wheels, fl on 3 and rl on 11, are mounted reversed).
 const FORWARD: [(u8, i16); 4] = [(3, -1), (2, 1), (11, -1), (10, 1)];
 
-/// configs/robot.toml's deadman, seconds.
+/// configs/robot.toml's deadman, seconds, read as the bridge reads it.
 fn command_timeout_s() -> f64 {
-    let text = std::fs::read_to_string(omni_tests::workspace().join("configs/robot.toml"))
-        .expect("configs/robot.toml");
-    text.lines()
-        .find_map(|l| l.trim().strip_prefix("command_timeout_s"))
-        .and_then(|rest| rest.trim_start().strip_prefix('='))
-        .and_then(|v| v.split('#').next())
-        .and_then(|v| v.trim().parse().ok())
-        .expect("command_timeout_s in configs/robot.toml")
+    let path = omni_tests::workspace().join("configs/robot.toml");
+    let robot: omni_mecanum::RobotConfig =
+        omni_mecanum::config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    robot.safety.command_timeout_s
 }
 
 /// A short course for the tests: 0.5 m ahead, then 0.3 m to the left; no dwell.

@@ -2,13 +2,15 @@
 //! revolutions, then prints a CSV template (`wheel,duty,revolutions,seconds`) to fill in.
 //!
 //! Each duty goes out as a `WheelDutyCmd` on `cmd/wheel_duty`, re-sent every `--period-s`
-//! (well inside the bridge's 0.3 s command timeout) while it is held; zero follows every step,
+//! (well inside the bridge's command timeout, robot.toml `safety.command_timeout_s`) while it
+//! is held; zero follows every step,
 //! the end, an error and Ctrl-C. The bridge obeys only when started with
 //! `--allow-calibration`, and its deadman covers these commands like any other, so a sweep
 //! that dies stops the wheel within the command timeout.
 
 use std::fmt::Write as _;
 use std::io::IsTerminal as _;
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
@@ -18,10 +20,7 @@ use omni_runtime::{CommonArgs, Node, Publisher};
 use tokio::sync::mpsc;
 use tokio::time::MissedTickBehavior;
 
-use crate::BadInput;
-
-/// The bridge's default command timeout (robot.toml `safety.command_timeout_s`), seconds.
-const BRIDGE_COMMAND_TIMEOUT_S: f64 = 0.3;
+use crate::{BadInput, configs};
 
 /// How long into a step the bridge's `state/wheels` must show the duty before we warn.
 const BRIDGE_CHECK_AFTER_S: f64 = 0.5;
@@ -62,14 +61,18 @@ pub struct SweepArgs {
     /// How long each duty is held, seconds.
     #[arg(long, default_value_t = 3.0)]
     pub seconds: f64,
-    /// How often the held duty is re-sent, seconds (must beat the bridge's 0.3 s timeout
-    /// with room for a lost sample).
+    /// How often the held duty is re-sent, seconds (at most half the bridge's command
+    /// timeout, so a lost sample does not stop the wheel).
     #[arg(long, default_value_t = 0.1)]
     pub period_s: f64,
     /// Wheel stopped between steps when there is no terminal to prompt on, seconds (marks the
     /// steps apart on video).
     #[arg(long, default_value_t = 1.0)]
     pub pause_s: f64,
+    /// The robot config the bridge runs with: its `safety.command_timeout_s` is the deadman the
+    /// re-sends must beat [default: the built-in configs/robot.toml].
+    #[arg(long, value_name = "FILE")]
+    pub robot_config: Option<PathBuf>,
     #[command(flatten)]
     pub common: CommonArgs,
 }
@@ -172,14 +175,15 @@ pub fn bridge_verdict(step: SweepStep, state: &WheelState) -> BridgeVerdict {
     }
 }
 
-fn check(args: &SweepArgs) -> Result<(), BadInput> {
+/// Checks the arguments against the bridge's deadman, `command_timeout_s` seconds.
+fn check(args: &SweepArgs, command_timeout_s: f64) -> Result<(), BadInput> {
     if !(args.seconds.is_finite() && args.seconds > 0.0) {
         return Err(BadInput(format!("--seconds {}: must be a positive time", args.seconds)));
     }
-    let max_period = BRIDGE_COMMAND_TIMEOUT_S / 2.0;
+    let max_period = command_timeout_s / 2.0;
     if !(args.period_s.is_finite() && args.period_s > 0.0 && args.period_s <= max_period) {
         return Err(BadInput(format!(
-            "--period-s {}: must be in (0, {max_period}] so the bridge's {BRIDGE_COMMAND_TIMEOUT_S} s \
+            "--period-s {}: must be in (0, {max_period}] so the bridge's {command_timeout_s} s \
              deadman never stops a held wheel",
             args.period_s
         )));
@@ -191,12 +195,13 @@ fn check(args: &SweepArgs) -> Result<(), BadInput> {
 }
 
 pub fn run(args: SweepArgs) -> Result<()> {
-    check(&args)?;
+    let command_timeout_s = configs::robot(args.robot_config.as_deref())?.safety.command_timeout_s;
+    check(&args, command_timeout_s)?;
     let duties = parse_duties(&args.duties)?;
     let steps = plan(args.wheel, &duties);
     omni_runtime::logging::init();
     let prompt = std::io::stdin().is_terminal();
-    omni_runtime::block_on(sweep(args, steps, prompt))?
+    omni_runtime::block_on(sweep(args, steps, prompt, command_timeout_s))?
 }
 
 fn command(wheel: Wheel, duty: i16) -> WheelDutyCmd {
@@ -309,7 +314,12 @@ impl Sweep<'_> {
     }
 }
 
-async fn sweep(args: SweepArgs, steps: Vec<SweepStep>, prompt: bool) -> Result<()> {
+async fn sweep(
+    args: SweepArgs,
+    steps: Vec<SweepStep>,
+    prompt: bool,
+    command_timeout_s: f64,
+) -> Result<()> {
     let node = Node::start("calibrate-sweep", &args.common).await?;
     let publisher = node.publisher::<WheelDutyCmd>().await?;
     let states = node.latest::<WheelState>().await?;
@@ -329,7 +339,7 @@ async fn sweep(args: SweepArgs, steps: Vec<SweepStep>, prompt: bool) -> Result<(
     // Whatever ended the sweep, every wheel it drove goes back to zero, re-sent for one
     // command timeout: a single sample can be lost (closing the session right after a put may
     // drop it), and the bridge would then only stop on its deadman.
-    let stop_until = Instant::now() + Duration::from_secs_f64(BRIDGE_COMMAND_TIMEOUT_S);
+    let stop_until = Instant::now() + Duration::from_secs_f64(command_timeout_s);
     let mut tick = tokio::time::interval(Duration::from_secs_f64(args.period_s));
     let mut failed = None;
     loop {
@@ -354,56 +364,4 @@ async fn sweep(args: SweepArgs, steps: Vec<SweepStep>, prompt: bool) -> Result<(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn duties_expand_ellipses() {
-        assert_eq!(
-            parse_duties("20,40,...,200").unwrap(),
-            (1..=10).map(|k| k * 20).collect::<Vec<i16>>()
-        );
-        assert_eq!(parse_duties("-50, 30").unwrap(), vec![-50, 30]);
-        assert_eq!(parse_duties("200,150,...,0").unwrap(), vec![200, 150, 100, 50, 0]);
-        assert_eq!(parse_duties("10,20,...,40,-10").unwrap(), vec![10, 20, 30, 40, -10]);
-        for bad in [
-            "",
-            "20,...,200",
-            "20,40,...",
-            "20,40,...,210",
-            "20,20,...,40",
-            "300",
-            "x",
-            "40,20,...,100",
-        ] {
-            assert!(parse_duties(bad).is_err(), "{bad}");
-        }
-        assert!(
-            parse_duties("20,40,...,210").unwrap_err().to_string().contains("does not reach 210")
-        );
-    }
-
-    #[test]
-    fn plan_and_template() {
-        let steps = plan(WheelChoice::All, &[20, -20]);
-        assert_eq!(steps.len(), 8);
-        assert_eq!(steps[2], SweepStep { wheel: Wheel::FrontRight, duty: 20 });
-        let t = template(&steps[..2], 3.0);
-        assert!(t.ends_with("wheel,duty,revolutions,seconds\nfl,20,,3\nfl,-20,,3\n"), "{t}");
-    }
-
-    #[test]
-    fn bridge_verdicts() {
-        let step = SweepStep { wheel: Wheel::RearLeft, duty: 120 };
-        let state =
-            |d: i16| WheelState { header: Header::default(), omega: [0.0; 4], duty: [0, 0, d, 0] };
-        assert_eq!(bridge_verdict(step, &state(120)), BridgeVerdict::Obeying);
-        assert_eq!(
-            bridge_verdict(step, &state(100)),
-            BridgeVerdict::Obeying,
-            "clamped by max_duty"
-        );
-        assert_eq!(bridge_verdict(step, &state(0)), BridgeVerdict::Ignoring { reported: 0 });
-        assert_eq!(bridge_verdict(step, &state(-120)), BridgeVerdict::Ignoring { reported: -120 });
-    }
-}
+mod tests;
