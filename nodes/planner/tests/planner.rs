@@ -1,10 +1,13 @@
 //! The planner core at its boundaries: course files, dwell, loops, ids, ignored reports.
 
+mod support;
+
 use std::path::Path;
 
 use omni_mecanum::config::{ConfigError, load, parse};
 use omni_planner::{Course, Planner, ToleranceSpec};
-use omni_protocol::{GoalState, GoalStatus, Header, Pose2};
+use omni_protocol::{GoalState, Pose2};
+use support::status;
 
 fn course_file(name: &str) -> Course {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/courses").join(name);
@@ -13,17 +16,6 @@ fn course_file(name: &str) -> Course {
 
 fn course(text: &str) -> Result<Course, ConfigError> {
     parse("course.toml", text)
-}
-
-fn status(id: u32, state: GoalState) -> GoalStatus {
-    GoalStatus {
-        header: Header::default(),
-        id,
-        state,
-        hold: None,
-        distance: 0.0,
-        heading_error: 0.0,
-    }
 }
 
 #[test]

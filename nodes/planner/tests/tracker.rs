@@ -1,9 +1,12 @@
 //! The course tracker on a mock clock: waypoints known by id across loops and retries, late,
 //! repeated and unknown statuses, and agreement with the planner that issues the ids.
 
+mod support;
+
 use omni_mecanum::config::parse;
 use omni_planner::{Course, CourseTracker, Planner, Progress};
-use omni_protocol::{Goal, GoalState, GoalStatus, Header, Hold, Pose2, Tolerance};
+use omni_protocol::{Goal, GoalState, Header, Hold, Pose2, Tolerance};
+use support::status;
 
 fn course(text: &str) -> Course {
     parse("course.toml", text).unwrap()
@@ -21,17 +24,6 @@ fn goal(id: u32) -> Goal {
         pose: Pose2::new(f64::from(id), 0.0, 0.0),
         tolerance: Tolerance { xy_m: 0.2, theta_rad: 0.3 },
         last: false,
-    }
-}
-
-fn status(id: u32, state: GoalState) -> GoalStatus {
-    GoalStatus {
-        header: Header::default(),
-        id,
-        state,
-        hold: None,
-        distance: 0.0,
-        heading_error: 0.0,
     }
 }
 
