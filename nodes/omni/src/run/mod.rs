@@ -4,3 +4,20 @@ pub mod demo;
 pub mod launch;
 pub mod proc_stats;
 pub mod simulate;
+
+use std::path::PathBuf;
+
+/// The config files `omni simulate` and `omni demo` both take; each defaults to the shipped one.
+#[derive(Debug, Clone, clap::Args)]
+pub struct StackFiles {
+    /// Course file [default: the built-in configs/courses/seed-sim.toml].
+    #[arg(long, value_name = "FILE")]
+    pub course: Option<PathBuf>,
+    /// Controller parameters [default: the built-in configs/controller/default.toml].
+    #[arg(long, value_name = "FILE")]
+    pub controller: Option<PathBuf>,
+    /// Plant: how the simulated robot differs from the model [default: the built-in
+    /// configs/plants/ideal.toml].
+    #[arg(long, value_name = "FILE")]
+    pub plant: Option<PathBuf>,
+}

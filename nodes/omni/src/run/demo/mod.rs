@@ -23,7 +23,7 @@ use tokio::sync::mpsc;
 use crate::configs;
 use crate::plot::TrajectoryPlot;
 use crate::run::launch::{self, LaunchFile, Outcome as LaunchOutcome};
-use crate::run::{proc_stats, simulate};
+use crate::run::{StackFiles, proc_stats, simulate};
 use ui::Screen;
 use watch::Watch;
 
@@ -35,15 +35,8 @@ const WATCHER: &str = "demo";
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The course (default: the built-in configs/courses/seed-sim.toml).
-    #[arg(long, value_name = "FILE")]
-    pub course: Option<PathBuf>,
-    /// Controller parameters (default: the built-in configs/controller/default.toml).
-    #[arg(long, value_name = "FILE")]
-    pub controller: Option<PathBuf>,
-    /// The simulated plant (default: the built-in configs/plants/ideal.toml).
-    #[arg(long, value_name = "FILE")]
-    pub plant: Option<PathBuf>,
+    #[command(flatten)]
+    pub files: StackFiles,
     /// The robot (default: the built-in configs/robot.toml).
     #[arg(long, value_name = "FILE")]
     pub robot_config: Option<PathBuf>,
@@ -79,10 +72,10 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     omni_runtime::logging::init();
     let started = Instant::now();
-    let course = configs::course(args.course.as_deref())?;
+    let course = configs::course(args.files.course.as_deref())?;
     // Load every file here first: a typo is one clear error, before any process starts.
-    configs::controller(args.controller.as_deref())?;
-    configs::plant(args.plant.as_deref())?;
+    configs::controller(args.files.controller.as_deref())?;
+    configs::plant(args.files.plant.as_deref())?;
     configs::robot(args.robot_config.as_deref())?;
     let waypoints: Vec<_> = Planner::new(&course).goals().iter().map(|g| g.0).collect();
 
@@ -90,13 +83,13 @@ pub fn run(args: Args) -> Result<()> {
     file.settings.robot = args.robot.clone();
     file.settings.endpoint = args.endpoint.clone();
     let path = |p: &PathBuf| p.display().to_string();
-    if let Some(p) = &args.course {
+    if let Some(p) = &args.files.course {
         file.set_arg("planner", "--course", &path(p))?;
     }
-    if let Some(p) = &args.controller {
+    if let Some(p) = &args.files.controller {
         file.set_arg("controller", "--controller", &path(p))?;
     }
-    if let Some(p) = &args.plant {
+    if let Some(p) = &args.files.plant {
         file.set_arg("simulator", "--plant", &path(p))?;
     }
     if let Some(p) = &args.robot_config {

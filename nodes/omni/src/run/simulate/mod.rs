@@ -26,6 +26,7 @@ use serde::Serialize;
 use crate::BadInput;
 use crate::configs::{self, load_with_origin};
 use crate::plot::{self, TrajectoryPlot, TrajectorySample};
+use crate::run::StackFiles;
 use omni_lockstep::{Lockstep, Outcome, Setup};
 use trajectory::{TrajectoryRow, trajectory_writer};
 
@@ -34,19 +35,11 @@ const MAX_TIME_PER_GOAL_S: f64 = 120.0;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Course file [default: the built-in configs/courses/seed-sim.toml].
-    #[arg(long, value_name = "FILE")]
-    pub course: Option<PathBuf>,
-    /// Controller parameters [default: the built-in configs/controller/default.toml].
-    #[arg(long, value_name = "FILE")]
-    pub controller: Option<PathBuf>,
+    #[command(flatten)]
+    pub files: StackFiles,
     /// Robot model [default: the built-in configs/robot.toml].
     #[arg(long, value_name = "FILE")]
     pub robot: Option<PathBuf>,
-    /// Plant: how the simulated robot differs from the model [default: the built-in
-    /// configs/plants/ideal.toml].
-    #[arg(long, value_name = "FILE")]
-    pub plant: Option<PathBuf>,
     /// Lockstep period, seconds [default: the controller's dt_s].
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub dt: Option<f64>,
@@ -84,13 +77,13 @@ pub struct Prepared {
 /// Loads and checks everything `args` names (errors are exit code 2).
 pub fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     let (mut course, course_origin): (Course, _) =
-        load_with_origin(args.course.as_deref(), configs::COURSE)?;
+        load_with_origin(args.files.course.as_deref(), configs::COURSE)?;
     let (mut controller, controller_origin): (ControllerParams, _) =
-        load_with_origin(args.controller.as_deref(), configs::CONTROLLER)?;
+        load_with_origin(args.files.controller.as_deref(), configs::CONTROLLER)?;
     let (robot, robot_origin): (RobotConfig, _) =
         load_with_origin(args.robot.as_deref(), configs::ROBOT)?;
     let (plant, plant_origin): (PlantConfig, _) =
-        load_with_origin(args.plant.as_deref(), configs::PLANT)?;
+        load_with_origin(args.files.plant.as_deref(), configs::PLANT)?;
 
     if let Some(dt) = args.dt {
         if !(dt.is_finite() && dt > 0.0 && dt <= 1.0) {
