@@ -7,8 +7,10 @@
 //! anywhere: course `configs/courses/seed-sim.toml`, controller `configs/controller/default.toml`,
 //! robot `configs/robot.toml`, plant `configs/plants/ideal.toml`.
 
+mod trajectory;
+
 use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -24,26 +26,20 @@ use serde::Serialize;
 use crate::BadInput;
 use crate::configs::{self, load_with_origin};
 use crate::plot::{self, TrajectoryPlot, TrajectorySample};
-use omni_lockstep::{Lockstep, Outcome, Setup, StepRow};
+use crate::run::StackFiles;
+use omni_lockstep::{Lockstep, Outcome, Setup};
+use trajectory::{TrajectoryRow, trajectory_writer};
 
 /// Simulated seconds allowed per goal before a run is declared stuck.
 const MAX_TIME_PER_GOAL_S: f64 = 120.0;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Course file [default: the built-in configs/courses/seed-sim.toml].
-    #[arg(long, value_name = "FILE")]
-    pub course: Option<PathBuf>,
-    /// Controller parameters [default: the built-in configs/controller/default.toml].
-    #[arg(long, value_name = "FILE")]
-    pub controller: Option<PathBuf>,
+    #[command(flatten)]
+    pub files: StackFiles,
     /// Robot model [default: the built-in configs/robot.toml].
     #[arg(long, value_name = "FILE")]
     pub robot: Option<PathBuf>,
-    /// Plant: how the simulated robot differs from the model [default: the built-in
-    /// configs/plants/ideal.toml].
-    #[arg(long, value_name = "FILE")]
-    pub plant: Option<PathBuf>,
     /// Lockstep period, seconds [default: the controller's dt_s].
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub dt: Option<f64>,
@@ -81,13 +77,13 @@ pub struct Prepared {
 /// Loads and checks everything `args` names (errors are exit code 2).
 pub fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     let (mut course, course_origin): (Course, _) =
-        load_with_origin(args.course.as_deref(), configs::COURSE)?;
+        load_with_origin(args.files.course.as_deref(), configs::COURSE)?;
     let (mut controller, controller_origin): (ControllerParams, _) =
-        load_with_origin(args.controller.as_deref(), configs::CONTROLLER)?;
+        load_with_origin(args.files.controller.as_deref(), configs::CONTROLLER)?;
     let (robot, robot_origin): (RobotConfig, _) =
         load_with_origin(args.robot.as_deref(), configs::ROBOT)?;
     let (plant, plant_origin): (PlantConfig, _) =
-        load_with_origin(args.plant.as_deref(), configs::PLANT)?;
+        load_with_origin(args.files.plant.as_deref(), configs::PLANT)?;
 
     if let Some(dt) = args.dt {
         if !(dt.is_finite() && dt > 0.0 && dt <= 1.0) {
@@ -170,42 +166,20 @@ fn errors(a: Pose2, b: Pose2) -> (f64, f64) {
     ((a.x - b.x).hypot(a.y - b.y) * 100.0, wrap_angle(a.theta - b.theta).to_degrees().abs())
 }
 
-fn write_csv_row(out: &mut impl Write, r: &StepRow) -> std::io::Result<()> {
-    writeln!(
-        out,
-        "{:.4},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{},{},{}",
-        r.t_s,
-        r.estimate.x,
-        r.estimate.y,
-        r.estimate.theta,
-        r.truth.x,
-        r.truth.y,
-        r.truth.theta,
-        r.twist.vx,
-        r.twist.vy,
-        r.twist.wz,
-        r.duty[0],
-        r.duty[1],
-        r.duty[2],
-        r.duty[3]
-    )
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
     let prepared = prepare(&args)?;
     let mut csv = match &args.trajectory {
         Some(path) => {
             let file = File::create(path)
                 .map_err(|e| bad(format!("{}: cannot create: {e}", path.display())))?;
-            let mut w = BufWriter::new(file);
-            writeln!(w, "{}", plot::CSV_HEADER)
-                .with_context(|| format!("writing {}", path.display()))?;
+            let w =
+                trajectory_writer(file).with_context(|| format!("writing {}", path.display()))?;
             Some(w)
         }
         None => None,
     };
     let mut samples: Vec<TrajectorySample> = Vec::new();
-    let mut csv_error: Option<std::io::Error> = None;
+    let mut csv_error: Option<csv::Error> = None;
     let want_plot = args.plot.is_some();
 
     let sim = Lockstep::new(&prepared.setup);
@@ -214,7 +188,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let outcome = sim.run(prepared.max_steps, |row| {
         if let Some(w) = csv.as_mut()
             && csv_error.is_none()
-            && let Err(e) = write_csv_row(w, row)
+            && let Err(e) = w.serialize(TrajectoryRow::from(row))
         {
             csv_error = Some(e);
         }
