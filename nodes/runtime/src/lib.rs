@@ -4,9 +4,10 @@
 //!   every node's command line).
 //! * [`session`]: a Zenoh session from those arguments, loopback by default, no multicast.
 //! * [`Node`]: a session + the robot's name + a liveliness token + typed publishers and
-//!   subscribers ([`pubsub`]) whose message type fixes key, encoding and codec.
+//!   subscribers ([`pubsub`], [`subscription`]) whose message type fixes key, encoding,
+//!   codec and QoS ([`qos`]: one table for every topic).
 //! * [`clock`], [`shutdown`], [`logging`]: monotonic time for the cores, SIGINT/SIGTERM,
-//!   `tracing` with `RUST_LOG`.
+//!   `tracing` with `RUST_LOG` and [`RateLimit`]ed warnings.
 
 pub mod args;
 pub mod clock;
@@ -14,14 +15,19 @@ pub mod liveliness;
 pub mod logging;
 mod node;
 pub mod pubsub;
+pub mod qos;
 pub mod session;
 pub mod shutdown;
+pub mod subscription;
 
 pub use args::{CommonArgs, Mode, ZenohArgs};
 pub use clock::Clock;
+pub use logging::RateLimit;
 pub use node::Node;
-pub use pubsub::{Latest, Publisher, Received, Subscriber, SubscriberStats};
+pub use pubsub::{Latest, Publisher, RawPublisher, Received, Subscriber, SubscriberStats};
+pub use qos::Qos;
 pub use shutdown::shutdown_signal;
+pub use subscription::{RawSample, Subscription};
 
 /// Runs an async node on the multi-thread tokio runtime Zenoh needs (a current-thread runtime
 /// panics inside `zenoh::open`). Two workers: the nodes are small.

@@ -4,14 +4,16 @@ use std::time::Duration;
 
 use anyhow::{Result, anyhow};
 use omni_protocol::RobotName;
-use omni_protocol::codec::Message;
+use omni_protocol::codec::{DecodeError, Message};
 use tracing::info;
 
 use crate::args::CommonArgs;
 use crate::clock::Clock;
 use crate::liveliness;
-use crate::pubsub::{Latest, Publisher, Subscriber};
+use crate::pubsub::{Publisher, RawPublisher};
+use crate::qos::Qos;
 use crate::session;
+use crate::subscription::{Latest, RawSample, Received, Subscriber, Subscription};
 
 pub struct Node {
     name: String,
@@ -64,12 +66,41 @@ impl Node {
 
     /// Every sample of `T` in order.
     pub async fn subscriber<T: Message>(&self) -> Result<Subscriber<T>> {
-        Subscriber::declare(&self.session, self.robot.key(T::TOPIC)).await
+        self.subscriber_on(T::TOPIC).await
     }
 
     /// Only the newest sample of `T`.
     pub async fn latest<T: Message>(&self) -> Result<Latest<T>> {
-        Latest::declare(&self.session, self.robot.key(T::TOPIC)).await
+        self.latest_on(T::TOPIC).await
+    }
+
+    /// `T` on this robot's topic for `T`, handed over on Zenoh's thread (no queue): decoded
+    /// samples to `on_msg`, the others with their error to `on_undecodable`.
+    pub async fn subscribe<T: Message>(
+        &self,
+        on_msg: impl Fn(Received<T>) + Send + Sync + 'static,
+        on_undecodable: impl Fn(&RawSample<'_>, &DecodeError) + Send + Sync + 'static,
+    ) -> Result<Subscription> {
+        let key = self.robot.key(T::TOPIC).to_string();
+        Subscription::decoded(&self.session, &key, on_msg, on_undecodable).await
+    }
+
+    /// Raw samples on any key expression (see [`Subscription::raw`]).
+    pub async fn subscribe_raw(
+        &self,
+        key_expr: &str,
+        on_sample: impl Fn(RawSample<'_>) + Send + Sync + 'static,
+    ) -> Result<Subscription> {
+        Subscription::raw(&self.session, key_expr, on_sample).await
+    }
+
+    /// Already-encoded payloads on `key`, with the QoS of the topic it names.
+    pub async fn raw_publisher(
+        &self,
+        key: &str,
+        encoding: zenoh::bytes::Encoding,
+    ) -> Result<RawPublisher> {
+        RawPublisher::declare(&self.session, key, encoding, Qos::of_key(key)).await
     }
 
     /// `T` on an explicit topic of this robot (e.g. a `PoseEstimate` on `sim/truth`).
@@ -81,14 +112,14 @@ impl Node {
     }
 
     pub async fn latest_on<T: Message>(&self, topic: omni_protocol::Topic) -> Result<Latest<T>> {
-        Latest::declare(&self.session, self.robot.key(topic)).await
+        Latest::declare(&self.session, &self.robot.key(topic).to_string()).await
     }
 
     pub async fn subscriber_on<T: Message>(
         &self,
         topic: omni_protocol::Topic,
     ) -> Result<Subscriber<T>> {
-        Subscriber::declare(&self.session, self.robot.key(topic)).await
+        Subscriber::declare(&self.session, &self.robot.key(topic).to_string()).await
     }
 
     /// Waits until every node in `names` of this robot is alive.

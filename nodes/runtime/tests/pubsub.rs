@@ -131,3 +131,75 @@ async fn robots_do_not_hear_each_other_and_liveliness_reports_missing_nodes() {
     one.close("test").await;
     two.close("test").await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn decoding_subscriptions_hand_over_bad_samples_and_raw_ones_see_every_key() {
+    use std::sync::{Arc, Mutex};
+    let port = free_port();
+    let _router = router(port).await;
+    let a = Node::start("a", &client(port, "rt2")).await.unwrap();
+    let b = Node::start("b", &client(port, "rt2")).await.unwrap();
+    a.wait_for(&["a", "b"], Duration::from_secs(10)).await.unwrap();
+
+    let good = Arc::new(Mutex::new(Vec::new()));
+    let bad = Arc::new(Mutex::new(Vec::new()));
+    let (g, e) = (good.clone(), bad.clone());
+    let twists = b
+        .subscribe::<TwistCmd>(
+            move |r| g.lock().unwrap().push(r.msg.twist.vx),
+            move |s, err| e.lock().unwrap().push((s.key().to_owned(), err.to_string())),
+        )
+        .await
+        .unwrap();
+    let keys = Arc::new(Mutex::new(Vec::new()));
+    let k = keys.clone();
+    let raw = b
+        .subscribe_raw("omni/rt2/**", move |s| {
+            k.lock().unwrap().push((
+                s.key().to_owned(),
+                s.encoding().to_string(),
+                s.payload().len(),
+            ))
+        })
+        .await
+        .unwrap();
+
+    let publisher = a.publisher::<TwistCmd>().await.unwrap();
+    assert!(publisher.wait_for_subscriber(Duration::from_secs(10)).await);
+    let poses = a.publisher::<PoseEstimate>().await.unwrap();
+    let mut n = 0.0;
+    while twists.stats().received() == 0 {
+        publisher.put(twist(n)).await.unwrap();
+        n += 1.0;
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        assert!(n < 500.0, "subscription never matched");
+    }
+    let pose =
+        PoseEstimate { header: Header::default(), pose: Default::default(), twist: Twist2::ZERO };
+    let sent = poses.put(pose).await.unwrap();
+    assert_eq!(sent.header.seq, 0, "the publisher stamps the header");
+    let garbage = a.raw_publisher("omni/rt2/cmd/twist", TwistCmd::ENCODING.into()).await.unwrap();
+    garbage.put(vec![1u8, 2, 3]).await.unwrap();
+
+    eventually("the undecodable twist", || bad.lock().unwrap().len() == 1).await;
+    let (key, err) = bad.lock().unwrap()[0].clone();
+    assert_eq!(key, "omni/rt2/cmd/twist");
+    assert!(err.contains("TwistCmd"), "{err}");
+    assert_eq!(twists.stats().undecodable(), 1);
+    assert!(good.lock().unwrap().iter().all(|vx| vx.is_finite()));
+    eventually("the pose on the raw subscription", || {
+        keys.lock()
+            .unwrap()
+            .iter()
+            .any(|(k, e, _)| k == "omni/rt2/state/pose" && e.contains("PoseEstimate"))
+    })
+    .await;
+    eventually("the garbage on the raw subscription", || {
+        keys.lock().unwrap().iter().any(|(k, _, len)| k == "omni/rt2/cmd/twist" && *len == 3)
+    })
+    .await;
+    assert!(raw.stats().received() >= 3);
+    drop((twists, raw));
+    b.close("test").await;
+    a.close("test").await;
+}

@@ -6,11 +6,11 @@
 //! being obeyed (a parked robot should cost next to nothing), and is back at full rate on the
 //! first command.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::Result;
 use omni_protocol::{EStop, PoseEstimate, Topic, TwistCmd, WheelState};
-use omni_runtime::Node;
+use omni_runtime::{Node, RateLimit};
 use tracing::{info, warn};
 
 use crate::SimulatorCore;
@@ -34,7 +34,7 @@ pub async fn run(
     let mut next = tokio::time::Instant::now();
     let mut last_s = clock.now_s();
     let mut idle = false;
-    let mut last_warning: Option<Instant> = None;
+    let refused = RateLimit::new(WARN_EVERY);
     let shutdown = omni_runtime::shutdown_signal();
     tokio::pin!(shutdown);
     loop {
@@ -52,10 +52,9 @@ pub async fn run(
         let woke_early = woken_by.is_some();
         if let Some(twist) = twists.take_new().or(woken_by)
             && let Err(err) = core.on_twist(twist.msg.twist, clock.at_s(twist.received))
-            && last_warning.is_none_or(|t| t.elapsed() >= WARN_EVERY)
+            && let Some(suppressed) = refused.check()
         {
-            last_warning = Some(Instant::now());
-            warn!("twist refused, wheels stopped: {err}");
+            warn!(suppressed, "twist refused, wheels stopped: {err}");
         }
         let now_s = clock.now_s();
         if woke_early && core.gate().stopped_at(now_s) {

@@ -52,13 +52,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 async fn echo(args: Args, key: String) -> anyhow::Result<()> {
     let session = live::open_session(&args.common.zenoh).await?;
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
-    let subscriber = session
-        .declare_subscriber(key.clone())
-        .callback(move |sample| {
-            let _ = tx.send(RawSample::from_zenoh(&sample));
-        })
-        .await
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to {key}: {e}"))?;
+    let subscriber = omni_runtime::Subscription::raw(&session, &key, move |sample| {
+        let _ = tx.send(RawSample::from_runtime(&sample));
+    })
+    .await?;
     if args.count == Some(0) {
         return Ok(());
     }

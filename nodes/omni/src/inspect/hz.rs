@@ -120,13 +120,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 async fn hz(args: Args, key: String) -> anyhow::Result<()> {
     let session = live::open_session(&args.common.zenoh).await?;
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(Instant, RawSample)>();
-    let subscriber = session
-        .declare_subscriber(key.clone())
-        .callback(move |sample| {
-            let _ = tx.send((Instant::now(), RawSample::from_zenoh(&sample)));
-        })
-        .await
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to {key}: {e}"))?;
+    let subscriber = omni_runtime::Subscription::raw(&session, &key, move |sample| {
+        let _ = tx.send((sample.received, RawSample::from_runtime(&sample)));
+    })
+    .await?;
     eprintln!("subscribed to {key}");
     let start = Instant::now();
     let deadline = args.duration.map(|d| start + Duration::from_secs_f64(d));

@@ -71,6 +71,11 @@ impl RawSample {
         }
     }
 
+    /// The same from the runtime's raw subscription.
+    pub fn from_runtime(sample: &omni_runtime::RawSample<'_>) -> RawSample {
+        RawSample::from_zenoh(sample.zenoh())
+    }
+
     pub fn decode(&self) -> Result<AnyMessage, String> {
         AnyMessage::decode(&self.encoding, &self.payload).map_err(|e| e.to_string())
     }

@@ -135,13 +135,10 @@ async fn topics(args: Args) -> anyhow::Result<()> {
     };
     let session = open_session(&args.common.zenoh).await?;
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(Instant, RawSample)>();
-    let subscriber = session
-        .declare_subscriber(keys_expr.clone())
-        .callback(move |sample| {
-            let _ = tx.send((Instant::now(), RawSample::from_zenoh(&sample)));
-        })
-        .await
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to {keys_expr}: {e}"))?;
+    let subscriber = omni_runtime::Subscription::raw(&session, &keys_expr, move |sample| {
+        let _ = tx.send((sample.received, RawSample::from_runtime(&sample)));
+    })
+    .await?;
     let start = Instant::now();
     let end = tokio::time::Instant::now() + Duration::from_secs_f64(args.window);
     let mut keys: BTreeMap<String, KeySeen> = BTreeMap::new();

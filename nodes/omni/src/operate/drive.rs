@@ -1,18 +1,16 @@
 //! `omni drive`: jog the robot (publish a body twist for a while, then a zero twist), and
 //! `omni estop [--release]`.
 //!
-//! Both publish with their own Zenoh publisher so they can wait until the bridge (or the
-//! simulator) is listening: a jog that starts before its route exists loses its first
-//! commands, and an e-stop nobody received must not report success.
+//! Both wait until the bridge (or the simulator) is listening before they publish: a jog that
+//! starts before its route exists loses its first commands, and an e-stop nobody received
+//! must not report success. The runtime's publishers stamp the headers and set the QoS.
 
 use std::time::{Duration, Instant};
 
-use anyhow::{Result, anyhow, bail};
-use omni_protocol::codec::{Message, encode};
+use anyhow::{Result, bail};
 use omni_protocol::{EStop, Header, Twist2, TwistCmd};
-use omni_runtime::{Clock, CommonArgs, Node};
+use omni_runtime::{CommonArgs, Node};
 use tracing::{info, warn};
-use zenoh::bytes::Encoding;
 
 use crate::BadInput;
 
@@ -69,53 +67,6 @@ fn check_wait(wait: f64) -> Result<(), BadInput> {
     }
 }
 
-/// A raw publisher of one message type that stamps headers like the runtime's, and can tell
-/// whether anyone listens.
-struct Sender<T: Message> {
-    publisher: zenoh::pubsub::Publisher<'static>,
-    key: String,
-    seq: u64,
-    clock: Clock,
-    _type: std::marker::PhantomData<fn(T)>,
-}
-
-impl<T: Message> Sender<T> {
-    async fn declare(node: &Node) -> Result<Self> {
-        let key = node.robot().key(T::TOPIC).to_string();
-        let publisher = node
-            .session()
-            .declare_publisher(key.clone())
-            .encoding(Encoding::from(T::ENCODING))
-            .express(true)
-            .await
-            .map_err(|e| anyhow!("cannot declare publisher on {key}: {e}"))?;
-        Ok(Self { publisher, key, seq: 0, clock: *node.clock(), _type: std::marker::PhantomData })
-    }
-
-    /// Waits until a subscriber matches, at most `timeout`; whether one did.
-    async fn wait_for_listener(&self, timeout: Duration) -> bool {
-        let deadline = Instant::now() + timeout;
-        loop {
-            if self.publisher.matching_status().await.is_ok_and(|s| s.matching()) {
-                return true;
-            }
-            if Instant::now() >= deadline {
-                return false;
-            }
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-    }
-
-    async fn put(&mut self, mut msg: T) -> Result<()> {
-        *msg.header_mut() = Header::new(self.seq, self.clock.stamp_ns());
-        self.seq += 1;
-        self.publisher
-            .put(encode(&msg))
-            .await
-            .map_err(|e| anyhow!("cannot publish on {}: {e}", self.key))
-    }
-}
-
 /// Zero twists sent at the end: more than one, so a lost sample does not leave the robot to
 /// the deadman.
 const FINAL_ZEROS: usize = 3;
@@ -132,15 +83,15 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 async fn drive(node: &Node, args: &Args) -> Result<()> {
-    let mut twists = Sender::<TwistCmd>::declare(node).await?;
-    if !twists.wait_for_listener(Duration::from_secs_f64(args.wait)).await {
-        warn!(key = %twists.key, "no motor bridge or simulator is listening (yet); publishing anyway");
+    let twists = node.publisher::<TwistCmd>().await?;
+    if !twists.wait_for_subscriber(Duration::from_secs_f64(args.wait)).await {
+        warn!(key = %twists.key(), "no motor bridge or simulator is listening (yet); publishing anyway");
     }
     let twist = Twist2::new(args.vx, args.vy, args.wz);
     let period = Duration::from_secs_f64(1.0 / args.rate);
     info!(
         vx = args.vx, vy = args.vy, wz = args.wz,
-        duration_s = args.duration, rate_hz = args.rate, key = %twists.key,
+        duration_s = args.duration, rate_hz = args.rate, key = %twists.key(),
         "driving"
     );
     let start = Instant::now();
@@ -205,12 +156,12 @@ pub fn run_estop(args: EstopArgs) -> Result<()> {
     omni_runtime::block_on(async move {
         let node = Node::start("estop", &args.common).await?;
         let result = async {
-            let mut estops = Sender::<EStop>::declare(&node).await?;
-            if !estops.wait_for_listener(Duration::from_secs_f64(args.wait)).await {
+            let estops = node.publisher::<EStop>().await?;
+            if !estops.wait_for_subscriber(Duration::from_secs_f64(args.wait)).await {
                 bail!(
                     "nobody listens on {} (is the motor bridge or simulator running, on this robot \
                      name and router?); e-stop NOT delivered",
-                    estops.key
+                    estops.key()
                 );
             }
             for _ in 0..ESTOP_REPEATS {
@@ -218,7 +169,7 @@ pub fn run_estop(args: EstopArgs) -> Result<()> {
                 tokio::time::sleep(Duration::from_millis(20)).await;
             }
             let what = if engaged { "e-stop engaged" } else { "e-stop released" };
-            println!("{what} on {}: {reason}", estops.key);
+            println!("{what} on {}: {reason}", estops.key());
             Ok(())
         }
         .await;
