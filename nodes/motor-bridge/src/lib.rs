@@ -6,11 +6,12 @@
 //! * [`wire`]: the MegaPi serial protocol, both directions, as pure byte functions
 //!   (documented byte by byte in `MEGAPI.md`).
 //! * [`core`]: the bridge's decisions (what to write, when, what to publish) on a clock it is
-//!   given: no I/O.
+//!   given: no I/O; its configuration and link model in `config`.
 //! * [`serial`]: the port, its timer and reader threads, zeros on shutdown and on panic.
 //! * [`shell`]: the Zenoh side: commands in, `state/wheels` out.
 //! * [`emulator`]: a MegaPi on a pseudo-terminal, for tests and for running without a board.
 
+mod config;
 pub mod core;
 pub mod emulator;
 pub mod serial;

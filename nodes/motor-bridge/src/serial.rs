@@ -4,26 +4,34 @@
 //! [`SerialBridge`]'s methods, which write at once when the link can take it, and wheel states
 //! go out through a callback.
 //!
+//! A command's path is short on purpose: lock, core, one `write(2)`, then the bookkeeping (the
+//! state to publish, a look at the kernel queue, waking the timer only if the core now wants
+//! to be woken earlier than the timer planned).
+//!
 //! Stopping is always a zero on the wire: [`SerialBridge::shutdown`] (and drop) write zeros
 //! and drain them before closing; [`install_panic_hook`] makes a panic anywhere in the process
-//! write zeros through a duplicate of the port's file descriptor before the process ends.
+//! write zeros through a duplicate of the port before the process ends.
 
-use std::io::{Read, Write};
-use std::os::fd::AsRawFd;
+mod port;
+mod zeros;
+
+use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicI32, AtomicU64, Ordering};
-use std::sync::{Arc, Condvar, Mutex, MutexGuard, OnceLock};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use omni_mecanum::GateError;
 use omni_protocol::{Twist2, Wheel};
-use omni_runtime::Clock;
-use serialport::{ClearBuffer, SerialPort, TTYPort};
-use tracing::{debug, info, warn};
+use omni_runtime::{Clock, RateLimit};
+use serialport::{SerialPort, TTYPort};
+use tracing::{info, warn};
 
 use crate::core::{BridgeCore, LinkState, WheelReport};
-use crate::wire::{self, BoardEvent, ReplyParser, Value};
+use crate::wire;
+
+pub use zeros::install_panic_hook;
 
 /// Called with every wheel state to publish (from the bridge's threads: keep it short).
 pub type Publish = Box<dyn Fn(WheelReport) + Send + Sync>;
@@ -56,7 +64,8 @@ struct Inner {
     port: Option<OpenPort>,
     generation: u64,
     closed: bool,
-    last_open_warning: Option<Instant>,
+    /// When the timer thread will wake unless notified, seconds on the clock.
+    timer_wake_s: f64,
 }
 
 struct Shared {
@@ -69,6 +78,11 @@ struct Shared {
     stats: BridgeStats,
     /// Four zero frames for the wired ports, written on every way out.
     zeros: Vec<u8>,
+    /// The generation of the open port (0: none) and whether the bridge stopped, for the
+    /// reader thread, which wakes on every ack and need not take the lock to know it is stale.
+    live_generation: AtomicU64,
+    closed: AtomicBool,
+    open_warnings: RateLimit,
 }
 
 impl Shared {
@@ -97,14 +111,14 @@ impl SerialBridge {
     ) -> std::io::Result<SerialBridge> {
         let commands = core.model().motor_commands([0; 4]);
         let zeros = wire::motor_update(&commands).to_vec();
-        let _ = PANIC_ZEROS.set(zeros.clone());
+        zeros::set_panic_zeros(&zeros);
         let shared = Arc::new(Shared {
             inner: Mutex::new(Inner {
                 core,
                 port: None,
                 generation: 0,
                 closed: false,
-                last_open_warning: None,
+                timer_wake_s: f64::NEG_INFINITY,
             }),
             wake: Condvar::new(),
             clock,
@@ -113,6 +127,9 @@ impl SerialBridge {
             publish,
             stats: BridgeStats::default(),
             zeros,
+            live_generation: AtomicU64::new(0),
+            closed: AtomicBool::new(false),
+            open_warnings: RateLimit::new(OPEN_WARN_EVERY),
         });
         let timer = {
             let shared = shared.clone();
@@ -158,8 +175,14 @@ impl SerialBridge {
         }
         let r = f(&mut inner.core, self.shared.clock.at_s(received));
         service(&self.shared, &mut inner);
+        // The timer sleeps until the core's last wake time; wake it only if the core wants to
+        // be woken earlier now (a command the pacing held back): a write moves it later.
+        let now_s = self.shared.clock.now_s();
+        let earlier = inner.core.next_wake_s(now_s) < inner.timer_wake_s;
         drop(inner);
-        self.shared.wake.notify_one();
+        if earlier {
+            self.shared.wake.notify_one();
+        }
         Some(r)
     }
 
@@ -178,15 +201,18 @@ impl SerialBridge {
             let mut inner = self.shared.lock();
             if !inner.closed {
                 inner.closed = true;
+                self.shared.closed.store(true, Ordering::SeqCst);
                 if let Some(mut open) = inner.port.take() {
                     // Twice: should the port hold half a frame, the firmware swallows the first
                     // zero frame into it (see wire::FirmwareParser); the rest are obeyed.
                     let zeros = [self.shared.zeros.as_slice(), &self.shared.zeros].concat();
-                    match guarded_write(&mut open.port, &zeros).and_then(|()| open.port.flush()) {
+                    match zeros::guarded_write(&mut open.port, &zeros)
+                        .and_then(|()| open.port.flush())
+                    {
                         Ok(()) => info!(why, "motors zeroed, port closed"),
                         Err(e) => warn!(why, "could not zero the motors on the way out: {e}"),
                     }
-                    forget_panic_fd();
+                    zeros::forget_panic_port();
                 }
                 (self.shared.publish)(WheelReport::STOP);
             }
@@ -215,11 +241,18 @@ fn timer_loop(shared: &Arc<Shared>) {
         service(shared, &mut inner);
         let now = shared.clock.now_s();
         let wake = inner.core.next_wake_s(now);
-        let sleep = Duration::from_secs_f64((wake - now).clamp(0.0, MAX_SLEEP.as_secs_f64()));
-        inner = shared.wake.wait_timeout(inner, sleep).map(|(g, _)| g).unwrap_or_else(|p| {
-            let (g, _) = p.into_inner();
-            g
-        });
+        let sleep = (wake - now).clamp(0.0, MAX_SLEEP.as_secs_f64());
+        inner.timer_wake_s = now + sleep;
+        inner = shared
+            .wake
+            .wait_timeout(inner, Duration::from_secs_f64(sleep))
+            .map(|(g, _)| g)
+            .unwrap_or_else(|p| {
+                let (g, _) = p.into_inner();
+                g
+            });
+        // Awake (and holding the lock): inputs need not notify until the next sleep.
+        inner.timer_wake_s = f64::INFINITY;
     }
 }
 
@@ -231,16 +264,23 @@ fn service(shared: &Arc<Shared>, inner: &mut Inner) {
     // Each round either opens, writes or publishes; a few rounds cover open -> zero.
     for _ in 0..4 {
         let now = shared.clock.now_s();
-        let queued = inner.port.as_ref().and_then(|p| p.port.bytes_to_write().ok());
+        let queued = match &inner.port {
+            Some(p) if inner.core.wants_kernel_queue(now) => p.port.bytes_to_write().ok(),
+            _ => None,
+        };
         let step = inner.core.step(now, queued.map(|q| q as usize));
         if step.open {
-            open_port(shared, inner, now);
+            port::open(shared, inner, now);
             continue;
         }
         if let Some(update) = step.write {
             let Some(open) = inner.port.as_mut() else { return };
-            match guarded_write(&mut open.port, &update.bytes) {
+            match zeros::guarded_write(&mut open.port, &update.bytes) {
                 Ok(()) => {
+                    // The bytes are on their way: now the bookkeeping.
+                    if let Ok(q) = open.port.bytes_to_write() {
+                        inner.core.observe_kernel_queue(shared.clock.now_s(), q as usize);
+                    }
                     shared.stats.updates_written.fetch_add(1, Ordering::Relaxed);
                     shared
                         .stats
@@ -249,7 +289,7 @@ fn service(shared: &Arc<Shared>, inner: &mut Inner) {
                     (shared.publish)(update.report);
                 }
                 Err(e) => {
-                    link_lost(shared, inner, &format!("write failed: {e}"));
+                    port::link_lost(shared, inner, &format!("write failed: {e}"));
                     continue;
                 }
             }
@@ -260,278 +300,5 @@ fn service(shared: &Arc<Shared>, inner: &mut Inner) {
     }
 }
 
-fn open_port(shared: &Arc<Shared>, inner: &mut Inner, now_s: f64) {
-    let path = shared.path.to_string_lossy();
-    let opened = serialport::new(path.as_ref(), shared.baud)
-        .timeout(IO_TIMEOUT)
-        .open_native()
-        .and_then(|port| {
-            // Whatever the previous session left unread is stale.
-            port.clear(ClearBuffer::Input)?;
-            let reader = port.try_clone_native()?;
-            Ok((port, reader))
-        });
-    match opened {
-        Ok((port, reader)) => {
-            inner.generation += 1;
-            let generation = inner.generation;
-            set_panic_fd(port.as_raw_fd());
-            inner.port = Some(OpenPort { port, generation });
-            inner.core.on_link_up(now_s);
-            inner.last_open_warning = None;
-            shared.stats.opens.fetch_add(1, Ordering::Relaxed);
-            info!(port = %path, baud = shared.baud, "port open; zeroing the motors");
-            let shared = shared.clone();
-            let spawned = std::thread::Builder::new()
-                .name("bridge-reader".into())
-                .spawn(move || reader_loop(&shared, reader, generation));
-            if let Err(e) = spawned {
-                warn!("cannot start the port reader (board replies will not be logged): {e}");
-            }
-        }
-        Err(e) => {
-            inner.core.on_open_failed(now_s);
-            let retry = match inner.core.link() {
-                LinkState::Down { retry_at_s, .. } => retry_at_s - now_s,
-                _ => 0.0,
-            };
-            if inner.last_open_warning.is_none_or(|t| t.elapsed() >= OPEN_WARN_EVERY) {
-                inner.last_open_warning = Some(Instant::now());
-                warn!(port = %path, "cannot open the port ({e}); retrying every <= {:.1} s", retry);
-            } else {
-                debug!(port = %path, "cannot open the port ({e}); retry in {retry:.2} s");
-            }
-        }
-    }
-}
-
-/// The port went away: close it, tell the core (which retries), publish what the board was
-/// last told (without a watchdog it keeps doing it).
-fn link_lost(shared: &Shared, inner: &mut Inner, why: &str) {
-    if inner.port.take().is_some() {
-        forget_panic_fd();
-        shared.stats.link_losses.fetch_add(1, Ordering::Relaxed);
-        let report = inner.core.on_link_down(shared.clock.now_s());
-        warn!(
-            port = %shared.path.display(),
-            "serial link lost ({why}); the board keeps its last duties {:?} until reconnected",
-            report.duty
-        );
-        (shared.publish)(report);
-    }
-}
-
-fn reader_loop(shared: &Arc<Shared>, mut port: TTYPort, generation: u64) {
-    let mut parser = ReplyParser::new();
-    let mut buf = [0u8; 256];
-    loop {
-        let result = port.read(&mut buf);
-        {
-            let inner = shared.lock();
-            if inner.closed || inner.port.as_ref().is_none_or(|p| p.generation != generation) {
-                return;
-            }
-        }
-        match result {
-            Ok(0) => {
-                let mut inner = shared.lock();
-                link_lost(shared, &mut inner, "end of file");
-                drop(inner);
-                shared.wake.notify_all();
-                return;
-            }
-            Ok(n) => {
-                for event in parser.feed(&buf[..n]) {
-                    on_board_event(shared, event);
-                }
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(e) => {
-                let mut inner = shared.lock();
-                if inner.port.as_ref().is_some_and(|p| p.generation == generation) {
-                    link_lost(shared, &mut inner, &format!("read failed: {e}"));
-                }
-                drop(inner);
-                shared.wake.notify_all();
-                return;
-            }
-        }
-    }
-}
-
-fn on_board_event(shared: &Shared, event: BoardEvent) {
-    match event {
-        BoardEvent::Ack => {
-            shared.stats.acks.fetch_add(1, Ordering::Relaxed);
-        }
-        BoardEvent::Banner(version) => {
-            info!(firmware = %version, "MegaPi booted (banner)");
-        }
-        BoardEvent::Reply { value: Value::Text(text), .. } => {
-            info!(firmware = %wire::FirmwareVersion::new(&text), "MegaPi firmware version");
-        }
-        BoardEvent::Reply { idx, value } => debug!(idx, ?value, "MegaPi reply"),
-        BoardEvent::Garbage(n) => debug!(bytes = n, "unparseable bytes from the MegaPi"),
-    }
-}
-
-/// Every write to a port holds this; the panic hook takes it for good, so that nothing is
-/// written after its zeros (the other threads run on while the panic is reported).
-static PORT_WRITE: Mutex<()> = Mutex::new(());
-
-fn guarded_write(port: &mut TTYPort, bytes: &[u8]) -> std::io::Result<()> {
-    let _guard = PORT_WRITE.lock().unwrap_or_else(|p| p.into_inner());
-    port.write_all(bytes)
-}
-
-/// The panic hook waits at most this long for a write in progress (a panic inside a write
-/// would hold the lock forever).
-const PANIC_LOCK_WAIT: Duration = Duration::from_millis(100);
-
-/// A duplicate of the open port's descriptor, for the panic hook (-1: none).
-static PANIC_FD: AtomicI32 = AtomicI32::new(-1);
-static PANIC_ZEROS: OnceLock<Vec<u8>> = OnceLock::new();
-
-fn set_panic_fd(fd: i32) {
-    // SAFETY: dup of a descriptor we own; the duplicate is closed in forget_panic_fd.
-    let dup = unsafe { libc::fcntl(fd, libc::F_DUPFD_CLOEXEC, 0) };
-    let old = PANIC_FD.swap(dup, Ordering::SeqCst);
-    close_fd(old);
-}
-
-fn forget_panic_fd() {
-    close_fd(PANIC_FD.swap(-1, Ordering::SeqCst));
-}
-
-fn close_fd(fd: i32) {
-    if fd >= 0 {
-        // SAFETY: a descriptor this module duplicated and nobody else holds.
-        unsafe { libc::close(fd) };
-    }
-}
-
-/// Makes any panic in the process write zeros to the open port and end the process (exit code
-/// 101): a bridge that panicked may not keep the motors running on its last command. For the
-/// node binary; tests that must survive their own failed assertions do not install it.
-pub fn install_panic_hook() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        let previous = std::panic::take_hook();
-        std::panic::set_hook(Box::new(move |info| {
-            // Stop every other writer first, for good: the process ends below.
-            let deadline = Instant::now() + PANIC_LOCK_WAIT;
-            let guard = loop {
-                match PORT_WRITE.try_lock() {
-                    Ok(g) => break Some(g),
-                    Err(std::sync::TryLockError::Poisoned(p)) => break Some(p.into_inner()),
-                    Err(std::sync::TryLockError::WouldBlock) if Instant::now() < deadline => {
-                        std::thread::sleep(Duration::from_millis(1));
-                    }
-                    Err(std::sync::TryLockError::WouldBlock) => break None,
-                }
-            };
-            std::mem::forget(guard);
-            let fd = PANIC_FD.load(Ordering::SeqCst);
-            if fd >= 0
-                && let Some(zeros) = PANIC_ZEROS.get()
-            {
-                let twice = [zeros.as_slice(), zeros].concat();
-                // SAFETY: writes our own buffer to a descriptor we duplicated; no locks, no
-                // allocation beyond the one above, so it works whatever state the panic left.
-                unsafe {
-                    libc::write(fd, twice.as_ptr().cast(), twice.len());
-                    libc::tcdrain(fd);
-                }
-            }
-            previous(info);
-            eprintln!("motor bridge panicked: motors zeroed, exiting");
-            std::process::exit(101);
-        }));
-    });
-}
-
 #[cfg(test)]
-mod tests {
-    use std::sync::Mutex as StdMutex;
-
-    use omni_mecanum::{RobotConfig, SafetyGate};
-
-    use super::*;
-    use crate::core::BridgeConfig;
-    use crate::emulator::{Emulator, EmulatorConfig, MotorRecord};
-
-    const TIMEOUT: Duration = Duration::from_secs(5);
-
-    fn bridge(path: &Path) -> (SerialBridge, Arc<StdMutex<Vec<WheelReport>>>) {
-        let robot = RobotConfig::seed();
-        let gate = SafetyGate::new(robot.drive_model(), robot.safety);
-        let clock = Clock::new();
-        let config = BridgeConfig { settle_s: 0.0, ..BridgeConfig::default() };
-        let core = BridgeCore::new(gate, config, clock.now_s());
-        let reports = Arc::new(StdMutex::new(Vec::new()));
-        let sink = reports.clone();
-        let publish: Publish = Box::new(move |r| sink.lock().unwrap().push(r));
-        (SerialBridge::start(core, path, 115_200, clock, publish).unwrap(), reports)
-    }
-
-    fn last_four(records: &[MotorRecord]) -> Vec<(u8, i16)> {
-        records.iter().rev().take(4).rev().map(|r| (r.port, r.duty)).collect()
-    }
-
-    #[test]
-    fn zeroes_on_open_drives_and_zeroes_on_shutdown() {
-        let emu = Emulator::start(EmulatorConfig::default()).unwrap();
-        let (bridge, reports) = bridge(emu.path());
-        let (ok, records) = emu.wait_for(TIMEOUT, |r| r.len() >= 4);
-        assert!(ok, "{records:?}");
-        assert_eq!(last_four(&records[..4]), vec![(3, 0), (2, 0), (11, 0), (10, 0)]);
-        bridge.twist(Twist2::new(0.2, 0.0, 0.0), Instant::now()).unwrap();
-        let (ok, _) = emu.wait_for(TIMEOUT, |r| r.iter().any(|m| m.duty == 46));
-        assert!(ok);
-        bridge.shutdown("test");
-        let zeros = vec![(3, 0), (2, 0), (11, 0), (10, 0)];
-        let (ok, records) = emu.wait_for(TIMEOUT, |r| last_four(r) == zeros);
-        assert!(ok, "{records:?}");
-        let reports = reports.lock().unwrap();
-        assert!(reports.iter().any(|r| r.duty == [46; 4]));
-        assert_eq!(reports.last(), Some(&WheelReport::STOP));
-        assert!(bridge.stats().acks.load(Ordering::Relaxed) > 0, "acks are read");
-    }
-
-    #[test]
-    fn reconnects_to_a_new_board_and_zeroes_first() {
-        let dir = std::env::temp_dir().join(format!("omni-serial-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let link = dir.join("ttyMEGAPI");
-        let config = EmulatorConfig { link_path: Some(link.clone()), ..EmulatorConfig::default() };
-        let first = Emulator::start(config.clone()).unwrap();
-        let (bridge, _) = bridge(&link);
-        assert!(first.wait_for(TIMEOUT, |r| r.len() >= 4).0);
-        // Keep a twist alive all along.
-        let keep = |b: &SerialBridge| b.twist(Twist2::new(0.2, 0.0, 0.0), Instant::now()).unwrap();
-        keep(&bridge);
-        assert!(first.wait_for(TIMEOUT, |r| r.iter().any(|m| m.duty == 46)).0);
-        drop(first);
-        let deadline = Instant::now() + TIMEOUT;
-        while !matches!(bridge.link(), LinkState::Down { .. }) && Instant::now() < deadline {
-            keep(&bridge);
-            std::thread::yield_now();
-        }
-        assert!(matches!(bridge.link(), LinkState::Down { .. }));
-        let second = Emulator::start(config).unwrap();
-        let deadline = Instant::now() + TIMEOUT;
-        let driving = |r: &[MotorRecord]| r.len() >= 8 && r.iter().any(|m| m.duty == 46);
-        while !driving(&second.records()) && Instant::now() < deadline {
-            keep(&bridge);
-            second.wait_for(Duration::from_millis(20), |r| !r.is_empty());
-        }
-        let records = second.records();
-        assert!(records.len() >= 8, "{records:?}");
-        assert_eq!(last_four(&records[..4]), vec![(3, 0), (2, 0), (11, 0), (10, 0)]);
-        assert!(records.iter().any(|m| m.duty == 46), "then it drives again");
-        assert_eq!(bridge.stats().link_losses.load(Ordering::Relaxed), 1);
-        drop(bridge);
-        let _ = std::fs::remove_dir_all(&dir);
-    }
-}
+mod tests;

@@ -1,24 +1,21 @@
 //! The bridge's Zenoh shell: `cmd/twist`, `cmd/estop` and `cmd/wheel_duty` in, `state/wheels`
 //! out, the [`SerialBridge`] in between.
 //!
-//! Commands are taken in Zenoh's own callbacks and go straight to the bridge, which writes at
-//! once when the link can take it: no queue, no extra thread hop, so nothing but the newest
-//! command can ever be written. A `cmd/twist` sample that does not decode stops the wheels
-//! (whoever sent it meant to command them); the typed subscribers of `omni-runtime` would drop
-//! it silently, which is why these three are declared here.
+//! Commands are taken in Zenoh's own callbacks (the runtime's decoding subscriptions, no
+//! queue) and go straight to the bridge, which writes at once when the link can take it: no
+//! extra thread hop, so nothing but the newest command can ever be written. A `cmd/twist`
+//! sample that does not decode stops the wheels from its own callback (whoever sent it meant
+//! to command them).
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::sync::Arc;
+use std::time::Duration;
 
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Context, Result};
 use omni_mecanum::{RobotConfig, SafetyGate};
-use omni_protocol::codec::{Message, check_encoding, decode};
 use omni_protocol::{EStop, Header, TwistCmd, WheelDutyCmd, WheelState};
-use omni_runtime::Node;
+use omni_runtime::{Node, RateLimit};
 use tracing::{info, warn};
-use zenoh::sample::Sample;
 
 use crate::core::{BridgeConfig, BridgeCore, WheelReport};
 use crate::serial::{self, SerialBridge};
@@ -34,39 +31,8 @@ pub struct BridgeSetup {
     pub allow_calibration: bool,
 }
 
-/// Warnings about one kind of refused input, at most one per period with a count of the rest:
-/// a flood of bad commands must not flood the log.
-struct Limiter {
-    every: Duration,
-    last: Mutex<Option<Instant>>,
-    suppressed: AtomicU64,
-}
-
-impl Limiter {
-    fn new(every: Duration) -> Self {
-        Self { every, last: Mutex::new(None), suppressed: AtomicU64::new(0) }
-    }
-
-    /// `Some(n)`: log now, `n` similar messages were suppressed since the last one.
-    fn check(&self) -> Option<u64> {
-        let now = Instant::now();
-        let mut last = self.last.lock().unwrap_or_else(|p| p.into_inner());
-        if last.is_none_or(|t| now.duration_since(t) >= self.every) {
-            *last = Some(now);
-            Some(self.suppressed.swap(0, Ordering::Relaxed))
-        } else {
-            self.suppressed.fetch_add(1, Ordering::Relaxed);
-            None
-        }
-    }
-}
-
+/// Refused or undecodable commands are logged at most this often (with a count of the rest).
 const WARN_EVERY: Duration = Duration::from_secs(2);
-
-fn decode_sample<T: Message>(sample: &Sample) -> Result<T, omni_protocol::codec::DecodeError> {
-    check_encoding::<T>(&sample.encoding().to_string())?;
-    decode::<T>(&sample.payload().to_bytes())
-}
 
 /// Serves until SIGINT/SIGTERM. On every way out (signal, error, panic) the motors get zeros.
 pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
@@ -101,95 +67,81 @@ pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
         "motor bridge serving"
     );
 
-    let session = node.session();
-    let robot = node.robot();
     let _twists = {
-        let bridge = bridge.clone();
-        let (bad, refused) = (Limiter::new(WARN_EVERY), Limiter::new(WARN_EVERY));
-        let key = robot.key(TwistCmd::TOPIC).to_string();
-        session
-            .declare_subscriber(key.clone())
-            .callback(move |sample| {
-                let received = Instant::now();
-                match decode_sample::<TwistCmd>(&sample) {
-                    Ok(cmd) => {
-                        if let Err(e) = bridge.twist(cmd.twist, received)
-                            && let Some(n) = refused.check()
-                        {
-                            warn!(suppressed = n, "twist refused, motors zeroed: {e}");
-                        }
-                    }
-                    Err(e) => {
-                        bridge.bad_command(received);
-                        if let Some(n) = bad.check() {
-                            warn!(
-                                suppressed = n,
-                                "undecodable sample on {key}, motors zeroed: {e}"
-                            );
-                        }
-                    }
+        let (bridge, zero) = (bridge.clone(), bridge.clone());
+        let (bad, refused) = (RateLimit::new(WARN_EVERY), RateLimit::new(WARN_EVERY));
+        node.subscribe::<TwistCmd>(
+            move |cmd| {
+                if let Err(e) = bridge.twist(cmd.msg.twist, cmd.received)
+                    && let Some(n) = refused.check()
+                {
+                    warn!(suppressed = n, "twist refused, motors zeroed: {e}");
                 }
-            })
-            .await
-            .map_err(|e| anyhow!("cannot subscribe to cmd/twist: {e}"))?
+            },
+            move |sample, e| {
+                zero.bad_command(sample.received);
+                if let Some(n) = bad.check() {
+                    warn!(
+                        suppressed = n,
+                        "undecodable sample on {}, motors zeroed: {e}",
+                        sample.key()
+                    );
+                }
+            },
+        )
+        .await?
     };
     let _estops = {
         let bridge = bridge.clone();
-        let bad = Limiter::new(WARN_EVERY);
-        session
-            .declare_subscriber(robot.key(EStop::TOPIC).to_string())
-            .callback(move |sample| {
-                let received = Instant::now();
-                match decode_sample::<EStop>(&sample) {
-                    Ok(e) => {
-                        if !bridge.estop(e.engaged, &e.reason, received) {
-                            // A repeat: senders send several, it latches.
-                        } else if e.engaged {
-                            warn!(reason = %e.reason, "E-STOP engaged: motors zeroed until released");
-                        } else {
-                            info!(
-                                reason = %e.reason,
-                                "e-stop released (motors stay at zero until the next command)"
-                            );
-                        }
-                    }
-                    Err(e) => {
-                        if let Some(n) = bad.check() {
-                            warn!(suppressed = n, "undecodable e-stop sample ignored: {e}");
-                        }
-                    }
+        let bad = RateLimit::new(WARN_EVERY);
+        node.subscribe::<EStop>(
+            move |e| {
+                if !bridge.estop(e.msg.engaged, &e.msg.reason, e.received) {
+                    // A repeat: senders send several, it latches.
+                } else if e.msg.engaged {
+                    warn!(reason = %e.msg.reason, "E-STOP engaged: motors zeroed until released");
+                } else {
+                    info!(
+                        reason = %e.msg.reason,
+                        "e-stop released (motors stay at zero until the next command)"
+                    );
                 }
-            })
-            .await
-            .map_err(|e| anyhow!("cannot subscribe to cmd/estop: {e}"))?
+            },
+            move |_, e| {
+                if let Some(n) = bad.check() {
+                    warn!(suppressed = n, "undecodable e-stop sample ignored: {e}");
+                }
+            },
+        )
+        .await?
     };
     let _duties = {
         let bridge = bridge.clone();
         let allowed = setup.allow_calibration;
-        let refused = Limiter::new(WARN_EVERY);
-        session
-            .declare_subscriber(robot.key(WheelDutyCmd::TOPIC).to_string())
-            .callback(move |sample| {
-                let received = Instant::now();
-                let result = decode_sample::<WheelDutyCmd>(&sample)
-                    .map_err(|e| e.to_string())
-                    .and_then(|cmd| {
-                        if allowed {
-                            bridge
-                                .wheel_duty(cmd.wheel, cmd.duty, received)
-                                .map_err(|e| e.to_string())
-                        } else {
-                            Err("ignored: start the bridge with --allow-calibration".to_owned())
-                        }
-                    });
+        let refused = Arc::new(RateLimit::new(WARN_EVERY));
+        let bad = refused.clone();
+        node.subscribe::<WheelDutyCmd>(
+            move |cmd| {
+                let result = if allowed {
+                    bridge
+                        .wheel_duty(cmd.msg.wheel, cmd.msg.duty, cmd.received)
+                        .map_err(|e| e.to_string())
+                } else {
+                    Err("ignored: start the bridge with --allow-calibration".to_owned())
+                };
                 if let Err(e) = result
                     && let Some(n) = refused.check()
                 {
                     warn!(suppressed = n, "wheel duty refused: {e}");
                 }
-            })
-            .await
-            .map_err(|e| anyhow!("cannot subscribe to cmd/wheel_duty: {e}"))?
+            },
+            move |_, e| {
+                if let Some(n) = bad.check() {
+                    warn!(suppressed = n, "wheel duty refused: {e}");
+                }
+            },
+        )
+        .await?
     };
 
     let shutdown = omni_runtime::shutdown_signal();

@@ -1,0 +1,97 @@
+//! How the bridge drives the link: its configuration, and [`LinkPacer`], the model of the
+//! serial transmit queue the pacing decides on.
+
+use crate::wire;
+
+/// How the bridge drives the link.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BridgeConfig {
+    /// Link speed, baud (8N1).
+    pub baud: u32,
+    /// Repeat the current duties this often even if unchanged, seconds; `None`: never.
+    pub keepalive_s: Option<f64>,
+    /// Publish the wheel state at least this often when nothing is written, seconds.
+    pub state_period_s: f64,
+    /// After opening the port, hold the motors at zero this long (the board may reset), seconds.
+    pub settle_s: f64,
+    /// Write an update only when at most this much is still queued ahead of it, seconds of link
+    /// time. Half an update keeps the link busy (a late wake-up up to 1.5 ms costs nothing)
+    /// while at most one update ever waits behind the one being sent.
+    pub max_queued_s: f64,
+    /// First delay before reopening a failed port, seconds; doubled on each failure.
+    pub reopen_initial_s: f64,
+    /// Longest delay between reopen attempts, seconds.
+    pub reopen_max_s: f64,
+    /// Ask the firmware for its version after each (re)open.
+    pub request_version: bool,
+}
+
+impl Default for BridgeConfig {
+    fn default() -> Self {
+        let baud = wire::DEFAULT_BAUD;
+        Self {
+            baud,
+            keepalive_s: Some(0.1),
+            state_period_s: 0.05,
+            settle_s: 1.0,
+            max_queued_s: 0.5 * wire::link_time_s(wire::UPDATE_LEN, baud),
+            reopen_initial_s: 0.1,
+            reopen_max_s: 2.0,
+            request_version: true,
+        }
+    }
+}
+
+impl BridgeConfig {
+    /// The default configuration at `baud`, pacing scaled to it.
+    pub fn with_baud(baud: u32) -> Self {
+        Self {
+            baud,
+            max_queued_s: 0.5 * wire::link_time_s(wire::UPDATE_LEN, baud),
+            ..Self::default()
+        }
+    }
+
+    /// Link time of one four-motor update, seconds.
+    pub fn update_period_s(&self) -> f64 {
+        wire::link_time_s(wire::UPDATE_LEN, self.baud)
+    }
+}
+
+/// A model of the serial link's transmit queue: bytes leave at the baud rate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkPacer {
+    byte_s: f64,
+    /// When the last byte written so far will have left, seconds.
+    busy_until_s: f64,
+}
+
+impl LinkPacer {
+    pub fn new(baud: u32) -> Self {
+        Self { byte_s: wire::link_time_s(1, baud), busy_until_s: f64::NEG_INFINITY }
+    }
+
+    /// Link time still queued at `now_s`, seconds.
+    pub fn queued_s(&self, now_s: f64) -> f64 {
+        (self.busy_until_s - now_s).max(0.0)
+    }
+
+    /// The kernel says `bytes` are still waiting: trust it when it says more than the model (a
+    /// USB adapter slower than its nominal rate, other writers).
+    pub fn observe_queue(&mut self, now_s: f64, bytes: usize) {
+        self.busy_until_s = self.busy_until_s.max(now_s + bytes as f64 * self.byte_s);
+    }
+
+    pub fn on_write(&mut self, now_s: f64, bytes: usize) {
+        self.busy_until_s = self.busy_until_s.max(now_s) + bytes as f64 * self.byte_s;
+    }
+
+    /// The earliest time at which at most `max_queued_s` is queued.
+    pub fn ready_at_s(&self, max_queued_s: f64) -> f64 {
+        self.busy_until_s - max_queued_s
+    }
+
+    pub fn reset(&mut self) {
+        self.busy_until_s = f64::NEG_INFINITY;
+    }
+}

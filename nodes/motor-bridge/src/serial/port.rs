@@ -1,0 +1,134 @@
+//! Opening the port (and the reader thread of each opened port), and losing it.
+
+use std::io::Read;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+use serialport::{ClearBuffer, SerialPort, TTYPort};
+use tracing::{debug, info, warn};
+
+use super::{IO_TIMEOUT, Inner, OpenPort, Shared, zeros};
+use crate::core::LinkState;
+use crate::wire::{self, BoardEvent, ReplyParser, Value};
+
+/// Opens the port (exclusively: `serialport` takes `TIOCEXCL` and a `flock`), tells the core,
+/// and starts its reader.
+pub(super) fn open(shared: &Arc<Shared>, inner: &mut Inner, now_s: f64) {
+    let path = shared.path.to_string_lossy();
+    let opened = serialport::new(path.as_ref(), shared.baud)
+        .timeout(IO_TIMEOUT)
+        .open_native()
+        .and_then(|port| {
+            // Whatever the previous session left unread is stale.
+            port.clear(ClearBuffer::Input)?;
+            let reader = port.try_clone_native()?;
+            Ok((port, reader))
+        });
+    match opened {
+        Ok((port, reader)) => {
+            inner.generation += 1;
+            let generation = inner.generation;
+            zeros::set_panic_port(&port);
+            inner.port = Some(OpenPort { port, generation });
+            shared.live_generation.store(generation, Ordering::SeqCst);
+            inner.core.on_link_up(now_s);
+            shared.open_warnings.reset();
+            shared.stats.opens.fetch_add(1, Ordering::Relaxed);
+            info!(port = %path, baud = shared.baud, "port open; zeroing the motors");
+            let shared = shared.clone();
+            let spawned = std::thread::Builder::new()
+                .name("bridge-reader".into())
+                .spawn(move || reader_loop(&shared, reader, generation));
+            if let Err(e) = spawned {
+                warn!("cannot start the port reader (board replies will not be logged): {e}");
+            }
+        }
+        Err(e) => {
+            inner.core.on_open_failed(now_s);
+            let retry = match inner.core.link() {
+                LinkState::Down { retry_at_s, .. } => retry_at_s - now_s,
+                _ => 0.0,
+            };
+            if shared.open_warnings.check().is_some() {
+                warn!(port = %path, "cannot open the port ({e}); retrying every <= {:.1} s", retry);
+            } else {
+                debug!(port = %path, "cannot open the port ({e}); retry in {retry:.2} s");
+            }
+        }
+    }
+}
+
+/// The port went away: close it, tell the core (which retries), publish what the board was
+/// last told (without a watchdog it keeps doing it).
+pub(super) fn link_lost(shared: &Shared, inner: &mut Inner, why: &str) {
+    if inner.port.take().is_some() {
+        shared.live_generation.store(0, Ordering::SeqCst);
+        zeros::forget_panic_port();
+        shared.stats.link_losses.fetch_add(1, Ordering::Relaxed);
+        let report = inner.core.on_link_down(shared.clock.now_s());
+        warn!(
+            port = %shared.path.display(),
+            "serial link lost ({why}); the board keeps its last duties {:?} until reconnected",
+            report.duty
+        );
+        (shared.publish)(report);
+    }
+}
+
+fn reader_loop(shared: &Arc<Shared>, mut port: TTYPort, generation: u64) {
+    let mut parser = ReplyParser::new();
+    let mut buf = [0u8; 256];
+    let stale = || {
+        shared.closed.load(Ordering::SeqCst)
+            || shared.live_generation.load(Ordering::SeqCst) != generation
+    };
+    loop {
+        let result = port.read(&mut buf);
+        if stale() {
+            return;
+        }
+        match result {
+            Ok(0) => {
+                lost(shared, generation, "end of file");
+                return;
+            }
+            Ok(n) => {
+                for event in parser.feed(&buf[..n]) {
+                    on_board_event(shared, event);
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => {
+                lost(shared, generation, &format!("read failed: {e}"));
+                return;
+            }
+        }
+    }
+}
+
+/// The reader saw the port go: if it is still the open one, it is lost.
+fn lost(shared: &Shared, generation: u64, why: &str) {
+    let mut inner = shared.lock();
+    if inner.port.as_ref().is_some_and(|p| p.generation == generation) {
+        link_lost(shared, &mut inner, why);
+    }
+    drop(inner);
+    shared.wake.notify_all();
+}
+
+fn on_board_event(shared: &Shared, event: BoardEvent) {
+    match event {
+        BoardEvent::Ack => {
+            shared.stats.acks.fetch_add(1, Ordering::Relaxed);
+        }
+        BoardEvent::Banner(version) => {
+            info!(firmware = %version, "MegaPi booted (banner)");
+        }
+        BoardEvent::Reply { value: Value::Text(text), .. } => {
+            info!(firmware = %wire::FirmwareVersion::new(&text), "MegaPi firmware version");
+        }
+        BoardEvent::Reply { idx, value } => debug!(idx, ?value, "MegaPi reply"),
+        BoardEvent::Garbage(n) => debug!(bytes = n, "unparseable bytes from the MegaPi"),
+    }
+}
