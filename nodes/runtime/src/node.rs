@@ -111,6 +111,16 @@ impl Node {
         Publisher::declare(&self.session, self.robot.key(topic), self.clock).await
     }
 
+    /// `T` on `topic` with another QoS than the topic's (a test that must count every
+    /// command it sent blocks instead of dropping).
+    pub async fn publisher_with<T: Message>(
+        &self,
+        topic: omni_protocol::Topic,
+        qos: Qos,
+    ) -> Result<Publisher<T>> {
+        Publisher::declare_with(&self.session, self.robot.key(topic), self.clock, qos).await
+    }
+
     pub async fn latest_on<T: Message>(&self, topic: omni_protocol::Topic) -> Result<Latest<T>> {
         Latest::declare(&self.session, &self.robot.key(topic).to_string()).await
     }

@@ -82,13 +82,19 @@ pub struct Publisher<T: Message> {
 
 impl<T: Message> Publisher<T> {
     pub(crate) async fn declare(session: &zenoh::Session, key: Key, clock: Clock) -> Result<Self> {
-        let raw = RawPublisher::declare(
-            session,
-            &key.to_string(),
-            Encoding::from(T::ENCODING),
-            Qos::of(key.topic),
-        )
-        .await?;
+        let qos = Qos::of(key.topic);
+        Self::declare_with(session, key, clock, qos).await
+    }
+
+    pub(crate) async fn declare_with(
+        session: &zenoh::Session,
+        key: Key,
+        clock: Clock,
+        qos: Qos,
+    ) -> Result<Self> {
+        let raw =
+            RawPublisher::declare(session, &key.to_string(), Encoding::from(T::ENCODING), qos)
+                .await?;
         Ok(Self { raw, key, seq: AtomicU64::new(0), clock, _type: PhantomData })
     }
 
