@@ -13,40 +13,25 @@ use omni_protocol::{
     EStop, Goal, GoalState, GoalStatus, Header, Pose2, PoseEstimate, Tolerance, Topic, Twist2,
     TwistCmd, Wheel, WheelDutyCmd, WheelState,
 };
-use omni_runtime::Node;
+use omni_runtime::{Node, Qos};
 use omni_tests::{Proc, Stack, eventually, run};
+use zenoh::qos::CongestionControl;
 
 const WAIT: Duration = Duration::from_secs(20);
 
-/// Publishes `T` like omni-runtime's `Publisher` (header seq from 0, wall-clock stamp, same
-/// key, encoding and codec) but blocks instead of dropping when Zenoh's queue is full: what a
-/// test counts as published is then what was sent. (The runtime's publishers drop under
-/// congestion, by design for commands; see `record_1khz_60s_benchmark`.)
-struct Sender<T: Message> {
-    inner: zenoh::pubsub::Publisher<'static>,
-    seq: u64,
-    clock: omni_runtime::Clock,
-    _type: std::marker::PhantomData<T>,
-}
+/// The runtime's publisher (header seq from 0, wall-clock stamp, the type's key, encoding and
+/// codec), blocking on every topic, commands included: what a test counts as published is then
+/// what was sent. (Commands drop under congestion by design; see `record_1khz_60s_benchmark`.)
+struct Sender<T: Message>(omni_runtime::Publisher<T>);
 
 impl<T: Message> Sender<T> {
     async fn new(node: &Node, topic: Topic) -> Sender<T> {
-        let inner = node
-            .session()
-            .declare_publisher(node.robot().key(topic).to_string())
-            .encoding(T::ENCODING)
-            .congestion_control(zenoh::qos::CongestionControl::Block)
-            .express(true)
-            .await
-            .expect("publisher");
-        Sender { inner, seq: 0, clock: omni_runtime::Clock::new(), _type: std::marker::PhantomData }
+        let qos = Qos { congestion_control: CongestionControl::Block, ..Qos::of(topic) };
+        Sender(node.publisher_with(topic, qos).await.expect("publisher"))
     }
 
-    async fn put(&mut self, mut msg: T) -> T {
-        *msg.header_mut() = Header::new(self.seq, self.clock.stamp_ns());
-        self.seq += 1;
-        self.inner.put(omni_protocol::encode(&msg)).await.expect("put");
-        msg
+    async fn put(&mut self, msg: T) -> T {
+        self.0.put(msg).await.expect("put")
     }
 }
 

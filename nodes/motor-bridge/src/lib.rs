@@ -7,10 +7,11 @@
 //! (documented byte by byte in `nodes/megapi/MEGAPI.md`).
 //!
 //! * [`core`]: the bridge's decisions (what to write, when, what to publish) on a clock it is
-//!   given: no I/O.
+//!   given: no I/O; its configuration and link model in `config`.
 //! * [`serial`]: the port, its timer and reader threads, zeros on shutdown and on panic.
 //! * [`shell`]: the Zenoh side: commands in, `state/wheels` out.
 
+mod config;
 pub mod core;
 pub mod serial;
 pub mod shell;

@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use omni_protocol::RobotName;
-use omni_runtime::ZenohArgs;
+use omni_runtime::{Subscription, ZenohArgs};
 
 use omni_bag::{McapWriter, Stored};
 
@@ -122,20 +122,17 @@ async fn subscribe(
     session: &zenoh::Session,
     keys: &[String],
     tx: mpsc::Sender<Event>,
-) -> anyhow::Result<Vec<zenoh::pubsub::Subscriber<()>>> {
-    let mut subscribers = Vec::new();
+) -> anyhow::Result<Vec<Subscription>> {
+    let mut subscriptions = Vec::new();
     for key in keys {
         let tx = tx.clone();
-        let sub = session
-            .declare_subscriber(key.clone())
-            .callback(move |sample| {
-                let _ = tx.send(Event::Sample(RawSample::from_zenoh(&sample)));
-            })
-            .await
-            .map_err(|e| anyhow::anyhow!("cannot subscribe to {key}: {e}"))?;
-        subscribers.push(sub);
+        let sub = Subscription::raw(session, key, move |sample| {
+            let _ = tx.send(Event::Sample(RawSample::from_runtime(&sample)));
+        })
+        .await?;
+        subscriptions.push(sub);
     }
-    Ok(subscribers)
+    Ok(subscriptions)
 }
 
 /// Records `keys` (key expressions) from `session` into `path` until `stop` resolves. Once

@@ -14,12 +14,16 @@ use std::time::Duration;
 
 use omni_bag::replay::{Selection, Survey, items, survey};
 use omni_protocol::{RobotName, RobotScope};
-use omni_runtime::ZenohArgs;
+use omni_runtime::{Qos, RawPublisher, ZenohArgs};
+use zenoh::bytes::Encoding;
 use zenoh::key_expr::KeyExpr;
 use zenoh::qos::CongestionControl;
 
 use crate::BadInput;
 use crate::inspect::live;
+
+/// How long a replay waits for its keys' subscribers to be known before it starts.
+const SUBSCRIBER_WAIT: Duration = Duration::from_secs(2);
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -100,17 +104,24 @@ async fn replay(args: &Args, plan: &Survey, selection: &Selection<'_>) -> anyhow
     let session = live::open_session(&args.zenoh).await?;
     let mut publishers = HashMap::new();
     for (key, encoding) in &plan.publishers {
-        let p = session
-            .declare_publisher(key.clone())
-            .encoding(zenoh::bytes::Encoding::from(encoding.as_str()))
-            .congestion_control(CongestionControl::Block)
+        let qos = Qos {
+            // Lossless on the wire whatever the key (commands too, when they are replayed).
+            congestion_control: CongestionControl::Block,
             // Timed replays keep their timing; a fast one batches.
-            .express(args.speed > 0.0)
-            .await
-            .map_err(|e| anyhow::anyhow!("cannot declare a publisher on {key}: {e}"))?;
+            express: args.speed > 0.0,
+            ..Qos::of_key(key)
+        };
+        let p =
+            RawPublisher::declare(&session, key, Encoding::from(encoding.as_str()), qos).await?;
         publishers.insert((key.clone(), encoding.clone()), p);
     }
-    wait_for_subscribers(publishers.values()).await;
+    // A fresh session does not know its subscribers yet and a put before it does goes nowhere:
+    // a fast replay would lose its first samples. Wait, bounded, for every key's subscriber.
+    let deadline = tokio::time::Instant::now() + SUBSCRIBER_WAIT;
+    for p in publishers.values() {
+        p.wait_for_subscriber(deadline.saturating_duration_since(tokio::time::Instant::now()))
+            .await;
+    }
     let progress = std::io::stderr().is_terminal();
     eprintln!(
         "replaying {} messages ({:.1} s recorded) from {}{}",
@@ -142,9 +153,7 @@ async fn replay(args: &Args, plan: &Survey, selection: &Selection<'_>) -> anyhow
             let Some(p) = publishers.get(&(item.key.clone(), item.encoding.clone())) else {
                 continue;
             };
-            p.put(item.payload)
-                .await
-                .map_err(|e| anyhow::anyhow!("cannot publish on {}: {e}", item.key))?;
+            p.put(item.payload).await?;
             published += 1;
             if progress && last_progress.elapsed() >= Duration::from_millis(250) {
                 last_progress = tokio::time::Instant::now();
@@ -183,24 +192,5 @@ mod tests {
         assert!(selected(&f, "omni/r/state/pose") && selected(&f, "demo/x"));
         let err = key_filters(&["poze".into()]).unwrap_err().0;
         assert!(err.contains("--keys") && err.contains("poze"), "{err}");
-    }
-}
-
-/// How long a replay waits for its keys' subscribers to be known before it starts.
-const SUBSCRIBER_WAIT: Duration = Duration::from_secs(2);
-
-/// A session that has just opened does not know its subscribers yet, and a put before it does
-/// goes nowhere: the first samples of a fast replay would be lost. Wait (bounded) until every
-/// publisher has a match; keys nobody listens to just cost the wait.
-async fn wait_for_subscribers<'a>(
-    publishers: impl Iterator<Item = &'a zenoh::pubsub::Publisher<'static>>,
-) {
-    let deadline = tokio::time::Instant::now() + SUBSCRIBER_WAIT;
-    for p in publishers {
-        while !p.matching_status().await.is_ok_and(|m| m.matching())
-            && tokio::time::Instant::now() < deadline
-        {
-            tokio::time::sleep(Duration::from_millis(10)).await;
-        }
     }
 }
