@@ -39,7 +39,9 @@ pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
     serial::install_panic_hook();
     let clock = *node.clock();
     let wheels = node.publisher::<WheelState>().await?;
-    let (tx, mut reports) = tokio::sync::mpsc::unbounded_channel::<WheelReport>();
+    // Each report is stamped where it is made, right after its duties were written, and
+    // published from here: the stamp says when the wheels were told, whenever it is sent.
+    let (tx, mut reports) = tokio::sync::mpsc::unbounded_channel::<(WheelReport, u64)>();
     let gate = SafetyGate::new(setup.robot.drive_model(), setup.robot.safety)
         .allow_calibration(setup.allow_calibration);
     let core = BridgeCore::new(gate, setup.config, clock.now_s());
@@ -50,7 +52,7 @@ pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
             setup.config.baud,
             clock,
             Box::new(move |r| {
-                let _ = tx.send(r);
+                let _ = tx.send((r, clock.stamp_ns()));
             }),
         )
         .context("cannot start the serial bridge")?,
@@ -150,21 +152,21 @@ pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
         tokio::select! {
             why = &mut shutdown => break why,
             report = reports.recv() => {
-                let Some(report) = report else { break "bridge stopped" };
-                wheels.put(wheel_state(report)).await?;
+                let Some((report, stamp_ns)) = report else { break "bridge stopped" };
+                wheels.put_stamped(wheel_state(report), stamp_ns).await?;
             }
         }
     };
     bridge.shutdown(why);
     // The zero state the shutdown published, and anything before it.
-    while let Ok(report) = reports.try_recv() {
-        let _ = wheels.put(wheel_state(report)).await;
+    while let Ok((report, stamp_ns)) = reports.try_recv() {
+        let _ = wheels.put_stamped(wheel_state(report), stamp_ns).await;
     }
     Ok(())
 }
 
 fn wheel_state(r: WheelReport) -> WheelState {
-    // The publisher stamps the header.
+    // The publisher fills in the header.
     WheelState { header: Header::default(), omega: r.omega, duty: r.duty }
 }
 

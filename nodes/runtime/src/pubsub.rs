@@ -109,6 +109,16 @@ impl<T: Message> Publisher<T> {
         Ok(msg)
     }
 
+    /// Publishes with the next sequence number but the stamp of when the message's content
+    /// happened (`stamp_ns` from this node's [`Clock::stamp_ns`]), not when it is sent: the
+    /// motor bridge stamps a wheel state with the instant its duties went on the wire, so a
+    /// late publish cannot shift the interval the estimator integrates them over.
+    pub async fn put_stamped(&self, mut msg: T, stamp_ns: u64) -> Result<T> {
+        *msg.header_mut() = Header { seq: self.seq.fetch_add(1, Ordering::Relaxed), stamp_ns };
+        self.raw.put(encode(&msg)).await?;
+        Ok(msg)
+    }
+
     /// [`Publisher::put`] without a runtime: from a plain thread or a Zenoh callback.
     pub fn put_now(&self, mut msg: T) -> Result<T> {
         *msg.header_mut() = self.next_header();

@@ -1,6 +1,6 @@
 //! Running a launch: start each process (logs prefixed with its name), wait until every node
-//! is alive, supervise, and stop them all (SIGTERM, the router last, then SIGKILL after the
-//! grace period).
+//! is alive, supervise, and stop them all (in reverse launch order, the router last: SIGTERM,
+//! then SIGKILL after the grace period).
 
 use std::path::PathBuf;
 use std::process::Stdio;
@@ -183,27 +183,27 @@ impl Launched {
         result
     }
 
-    /// SIGTERM every child, the router last (nodes zero their outputs and close their sessions
-    /// through it), then SIGKILL whatever is left after the grace period.
+    /// Stops the children one at a time in reverse launch order, the routers last: a node
+    /// stops before what it was started after (the motor bridge before the board emulator it
+    /// writes its last zeros to; every node before the router it closes its session through).
+    /// Each gets SIGTERM, and SIGKILL if it is still there after the grace period.
     pub async fn stop_all(&mut self) {
         let grace = Duration::from_secs_f64(self.file.settings.grace_s);
-        for routers in [false, true] {
-            let group: Vec<usize> = (0..self.procs.len())
-                .filter(|&i| !self.procs[i].exited && (self.procs[i].name == "router") == routers)
-                .collect();
-            for &i in &group {
-                signal(self.procs[i].pid, libc::SIGTERM);
+        let mut order: Vec<usize> = (0..self.procs.len()).rev().collect();
+        order.sort_by_key(|&i| self.procs[i].name == "router");
+        for i in order {
+            if self.procs[i].exited {
+                continue;
             }
+            signal(self.procs[i].pid, libc::SIGTERM);
             let deadline = tokio::time::Instant::now() + grace;
-            while group.iter().any(|&i| !self.procs[i].exited) {
+            while !self.procs[i].exited {
                 match tokio::time::timeout_at(deadline, self.exits.recv()).await {
-                    Ok(Some((i, _))) => self.procs[i].exited = true,
+                    Ok(Some((j, _))) => self.procs[j].exited = true,
                     Ok(None) => break,
                     Err(_) => {
-                        for &i in group.iter().filter(|&&i| !self.procs[i].exited) {
-                            warn!(process = %self.procs[i].name, "did not stop within {grace:?}: SIGKILL");
-                            signal(self.procs[i].pid, libc::SIGKILL);
-                        }
+                        warn!(process = %self.procs[i].name, "did not stop within {grace:?}: SIGKILL");
+                        signal(self.procs[i].pid, libc::SIGKILL);
                         break;
                     }
                 }
