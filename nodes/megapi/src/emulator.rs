@@ -107,7 +107,11 @@ impl Emulator {
             let config = config.clone();
             std::thread::Builder::new()
                 .name("megapi-emulator".into())
-                .spawn(move || board::serve(master, config, shared, listener))
+                .spawn(move || {
+                    // Best effort: frames are timestamped on time even beside a build.
+                    let _ = crate::realtime::make_this_thread_realtime();
+                    board::serve(master, config, shared, listener)
+                })
                 .map_err(EmulatorError::Thread)?
         };
         Ok(Emulator {

@@ -4,11 +4,13 @@
 //!
 //! * [`wire`]: the MegaPi serial protocol, both directions, as pure byte functions
 //!   (documented byte by byte in `nodes/megapi/MEGAPI.md`).
+//! * [`realtime`]: SCHED_FIFO for the threads that keep time on the link.
 //! * `emulator` (feature `emulator`): a MegaPi on a pseudo-terminal, for tests and for running
 //!   without a board.
 
 #[cfg(feature = "emulator")]
 pub mod emulator;
+pub mod realtime;
 pub mod wire;
 
 #[cfg(feature = "emulator")]

@@ -133,9 +133,17 @@ impl SerialBridge {
         });
         let timer = {
             let shared = shared.clone();
-            std::thread::Builder::new()
-                .name("bridge-timer".into())
-                .spawn(move || timer_loop(&shared))?
+            std::thread::Builder::new().name("bridge-timer".into()).spawn(move || {
+                match omni_megapi::realtime::make_this_thread_realtime() {
+                    Ok(()) => info!("the deadman and pacing timer runs at real-time priority"),
+                    Err(e) => warn!(
+                        "the deadman and pacing timer runs at normal priority ({e}): under load \
+                             it can fire late; give the bridge CAP_SYS_NICE or LimitRTPRIO={}",
+                        omni_megapi::realtime::PRIORITY
+                    ),
+                }
+                timer_loop(&shared)
+            })?
         };
         Ok(SerialBridge { shared, timer: Mutex::new(Some(timer)) })
     }
