@@ -1,10 +1,20 @@
 //! The streaming reader: messages of a recording one at a time, in log-time order, with one
-//! chunk in memory at a time whatever the file's size.
+//! chunk (and the rest of the one before) in memory at a time whatever the file's size.
 //!
-//! A complete file is read through its summary: the chunk indexes say where each chunk is and
-//! which log times it holds, and mcap's sans-io `IndexedReader` asks for one chunk at a time.
-//! Memory is one chunk plus the chunk indexes: about 100 bytes per chunk kept (a few hundred
-//! while the summary is read), a chunk being 0.5 s of recording or 512 kB, whichever is first.
+//! A complete file is read through its summary, streamed a record at a time (`summary`):
+//! one pass finds the channels and checks that each chunk overlaps at most its neighbours in
+//! log time (it starts no earlier than the chunk before, and not before the one two before
+//! ends). Omni's recorder writes in receive order with log time = receive time, so its chunks
+//! pass (at most a few receive times stamped out of order around a flush). The chunks are then
+//! read one after the other from the chunk indexes, 64 positions at a time, each merged with
+//! the rest of the previous one (`chunks`). Memory is two chunks at most (a chunk is 0.5 s
+//! of recording or 512 kB, whichever is first), plus the channels: nothing per chunk.
+//!
+//! A file whose chunks overlap more (a foreign file, or a wall clock that stepped back during
+//! the recording) goes through mcap's sans-io `IndexedReader`, which merges all of them:
+//! memory is then one chunk plus about 100 bytes per chunk for the chunk indexes (a few
+//! hundred while the summary is read), i.e. it grows with the file.
+//!
 //! A file without a summary (a recorder killed with -9) is scanned linearly, one chunk at a
 //! time, up to its last complete chunk; its messages come in file order (= receive order, as
 //! the recorder writes them).
@@ -20,10 +30,16 @@ use mcap::sans_io::{
     IndexedReadEvent, IndexedReader, IndexedReaderOptions, LinearReaderOptions, MessageReadEvent,
     MessageReader, SummaryReadEvent, SummaryReader, SummaryReaderOptions,
 };
-use omni_protocol::codec::{AnyMessage, parse_encoding};
+use omni_protocol::codec::AnyMessage;
 
 use crate::json::{self, JSON_ENCODING};
 use crate::{BagError, META_ZENOH_ENCODING};
+
+mod chunks;
+mod decoder;
+mod summary;
+
+use decoder::Decoder;
 
 /// A channel of a recording.
 #[derive(Debug, Clone, PartialEq)]
@@ -39,15 +55,28 @@ pub struct ChannelInfo {
 }
 
 impl ChannelInfo {
-    fn of(channel: &mcap::Channel<'_>) -> ChannelInfo {
+    /// From a channel record and its schema's (name, encoding).
+    fn new(
+        id: u16,
+        topic: &str,
+        message_encoding: &str,
+        schema: Option<(&str, &str)>,
+        metadata: &BTreeMap<String, String>,
+    ) -> ChannelInfo {
         ChannelInfo {
-            id: channel.id,
-            key: channel.topic.clone(),
-            message_encoding: channel.message_encoding.clone(),
-            schema_name: channel.schema.as_ref().map(|s| s.name.clone()),
-            schema_encoding: channel.schema.as_ref().map(|s| s.encoding.clone()),
-            zenoh_encoding: channel.metadata.get(META_ZENOH_ENCODING).cloned(),
+            id,
+            key: topic.to_owned(),
+            message_encoding: message_encoding.to_owned(),
+            schema_name: schema.map(|(name, _)| name.to_owned()),
+            schema_encoding: schema.map(|(_, encoding)| encoding.to_owned()),
+            zenoh_encoding: metadata.get(META_ZENOH_ENCODING).cloned(),
         }
+    }
+
+    fn of(channel: &mcap::Channel<'_>) -> ChannelInfo {
+        let c = channel;
+        let schema = c.schema.as_ref().map(|s| (s.name.as_str(), s.encoding.as_str()));
+        ChannelInfo::new(c.id, &c.topic, &c.message_encoding, schema, &c.metadata)
     }
 }
 
@@ -85,40 +114,10 @@ impl RecordedMessage {
     }
 }
 
-/// How the messages of one channel become omni messages.
-enum Decoder {
-    Json(String),
-    Wire(String),
-    None(String),
-}
-
-impl Decoder {
-    fn for_channel(c: &ChannelInfo) -> Decoder {
-        match (c.message_encoding.as_str(), &c.schema_name) {
-            (JSON_ENCODING, Some(name)) => Decoder::Json(name.clone()),
-            (JSON_ENCODING, None) => Decoder::None("json channel without a schema".into()),
-            _ => match &c.zenoh_encoding {
-                Some(enc) if parse_encoding(enc).is_some() => Decoder::Wire(enc.clone()),
-                Some(enc) => Decoder::None(format!("not an omni encoding: {enc:?}")),
-                None => Decoder::None(format!(
-                    "{} channel without a Zenoh encoding",
-                    c.message_encoding
-                )),
-            },
-        }
-    }
-
-    fn decode(&self, data: &[u8]) -> Result<AnyMessage, String> {
-        match self {
-            Decoder::Json(name) => json::message_from_json(name, data).map_err(|e| e.to_string()),
-            Decoder::Wire(enc) => AnyMessage::decode(enc, data).map_err(|e| e.to_string()),
-            Decoder::None(why) => Err(why.clone()),
-        }
-    }
-}
-
 enum Source {
-    /// Through the summary's chunk indexes, in log-time order; `buf` holds one chunk.
+    /// The chunks one after the other, for chunks that follow each other in log time.
+    Chunks(Box<chunks::ChunkStream>),
+    /// Merged through the summary's chunk indexes, in log-time order; `buf` holds one chunk.
     Indexed {
         reader: Box<IndexedReader>,
         buf: Vec<u8>,
@@ -180,23 +179,17 @@ impl<R: Read + Seek> BagReader<R> {
         };
         // A summary with chunk indexes gives log-time order; a file cut exactly between two
         // chunks reads cleanly to its end, so only the missing end magic tells.
-        let summary = if finished { reader.read_summary() } else { None };
-        match summary {
-            Some(mut summary) if !summary.chunk_indexes.is_empty() => {
-                for channel in summary.channels.values() {
+        let scan = if finished { summary::scan(&mut reader.input, len) } else { None };
+        match scan {
+            Some(scan) if scan.chunks > 0 => {
+                for channel in scan.channels {
                     reader.add_channel(channel);
                 }
-                // The indexed reader finds messages by parsing each chunk; the per-channel
-                // message index offsets are most of a chunk index's size and go unused.
-                for chunk in &mut summary.chunk_indexes {
-                    chunk.message_index_offsets.clear();
-                }
-                let options = IndexedReaderOptions::new()
-                    .with_order(ReadOrder::LogTime)
-                    .with_record_length_limit(reader.max_record_bytes);
-                match IndexedReader::new_with_options(&summary, options) {
-                    Ok(r) => reader.source = Source::Indexed { reader: Box::new(r), buf: vec![] },
-                    Err(_) => reader.start_linear(),
+                if scan.in_order {
+                    reader.source =
+                        Source::Chunks(Box::new(chunks::ChunkStream::new(scan.records)));
+                } else {
+                    reader.start_indexed();
                 }
             }
             _ => {
@@ -208,6 +201,25 @@ impl<R: Read + Seek> BagReader<R> {
             }
         }
         Ok(reader)
+    }
+
+    /// Merges overlapping chunks through the whole summary, held in memory.
+    fn start_indexed(&mut self) {
+        let Some(mut summary) = self.read_summary() else {
+            return self.start_linear();
+        };
+        // The indexed reader finds messages by parsing each chunk; the per-channel message
+        // index offsets are most of a chunk index's size and go unused.
+        for chunk in &mut summary.chunk_indexes {
+            chunk.message_index_offsets.clear();
+        }
+        let options = IndexedReaderOptions::new()
+            .with_order(ReadOrder::LogTime)
+            .with_record_length_limit(self.max_record_bytes);
+        match IndexedReader::new_with_options(&summary, options) {
+            Ok(r) => self.source = Source::Indexed { reader: Box::new(r), buf: vec![] },
+            Err(_) => self.start_linear(),
+        }
     }
 
     /// The summary section, if the file has one that reads.
@@ -241,13 +253,11 @@ impl<R: Read + Seek> BagReader<R> {
         };
     }
 
-    fn add_channel(&mut self, channel: &mcap::Channel<'_>) -> Arc<ChannelInfo> {
-        let entry = self.channels.entry(channel.id).or_insert_with(|| {
-            let info = ChannelInfo::of(channel);
+    fn add_channel(&mut self, info: ChannelInfo) {
+        self.channels.entry(info.id).or_insert_with(|| {
             let decoder = Decoder::for_channel(&info);
             (Arc::new(info), decoder)
         });
-        entry.0.clone()
     }
 
     /// The file's name, as given.
@@ -279,6 +289,10 @@ impl<R: Read + Seek> BagReader<R> {
         loop {
             let (header, data) = match &mut self.source {
                 Source::Done => return None,
+                Source::Chunks(chunks) => match chunks.next(&mut self.input)? {
+                    Ok(message) => message,
+                    Err(e) => return self.stop(e),
+                },
                 Source::Indexed { reader, buf } => match reader.next_event()? {
                     Ok(IndexedReadEvent::Message { header, data }) => (header, data.to_vec()),
                     Ok(IndexedReadEvent::ReadChunkRequest { offset, length }) => {
@@ -307,7 +321,9 @@ impl<R: Read + Seek> BagReader<R> {
                         continue;
                     }
                     Ok(MessageReadEvent::Message(m)) => {
-                        self.add_channel(&m.channel);
+                        if !self.channels.contains_key(&m.channel.id) {
+                            self.add_channel(ChannelInfo::of(&m.channel));
+                        }
                         let header = mcap::records::MessageHeader {
                             channel_id: m.channel.id,
                             sequence: m.sequence,

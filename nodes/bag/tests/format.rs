@@ -183,6 +183,40 @@ fn a_complete_file_streams_in_log_time_order() {
     assert_eq!(times, vec![1, 2, 3, 4, 5]);
 }
 
+/// A file whose chunks hold these receive times; message i holds the byte i. Read back as
+/// (log time, byte).
+fn read_chunks(chunks: &[&[u64]]) -> Vec<(u64, u8)> {
+    let mut w = McapWriter::new("t.mcap", Cursor::new(Vec::new())).unwrap();
+    let mut i = 0u8;
+    for chunk in chunks {
+        for &t in *chunk {
+            w.write_sample("omni/r/x", "text/plain", &[i], t).unwrap();
+            i += 1;
+        }
+        w.flush().unwrap();
+    }
+    let rec = read_bytes(&w.finish().unwrap().into_inner()).unwrap();
+    assert!(rec.truncated.is_none(), "{:?}", rec.truncated);
+    assert_eq!(rec.channels.len(), 1);
+    assert_eq!(rec.channels[0].key, "omni/r/x");
+    rec.messages.iter().map(|m| (m.log_time_ns, m.data[0])).collect()
+}
+
+#[test]
+fn chunks_that_follow_each_other_stream_each_one_sorted() {
+    // The chunks do not overlap (the streaming path), but receive times inside one chunk may
+    // be a little out of order; equal times keep the order they were written in.
+    let got = read_chunks(&[&[3, 1, 2], &[5, 4, 5], &[5, 6]]);
+    assert_eq!(got, vec![(1, 1), (2, 2), (3, 0), (4, 4), (5, 3), (5, 5), (5, 6), (6, 7)]);
+}
+
+#[test]
+fn chunks_that_overlap_their_neighbours_are_merged() {
+    // A receive time stamped before the previous chunk's last one, across a flush.
+    let got = read_chunks(&[&[1, 2, 4], &[3, 5, 6], &[6, 7]]);
+    assert_eq!(got, vec![(1, 0), (2, 1), (3, 3), (4, 2), (5, 4), (6, 5), (6, 6), (7, 7)]);
+}
+
 #[test]
 fn a_cut_file_reads_up_to_the_last_whole_chunk() {
     let bytes = write_some(Some(4));
