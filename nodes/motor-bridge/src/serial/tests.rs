@@ -36,6 +36,12 @@ fn zeroes_on_open_drives_and_zeroes_on_shutdown() {
     bridge.twist(Twist2::new(0.2, 0.0, 0.0), Instant::now()).unwrap();
     let (ok, _) = emu.wait_for(TIMEOUT, |r| r.iter().any(|m| m.duty == 46));
     assert!(ok);
+    // The board acks each frame; the reader thread counts them in its own time.
+    let deadline = Instant::now() + TIMEOUT;
+    while bridge.stats().acks.load(Ordering::Relaxed) == 0 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert!(bridge.stats().acks.load(Ordering::Relaxed) > 0, "acks are read");
     bridge.shutdown("test");
     let zeros = vec![(3, 0), (2, 0), (11, 0), (10, 0)];
     let (ok, records) = emu.wait_for(TIMEOUT, |r| last_four(r) == zeros);
@@ -43,7 +49,6 @@ fn zeroes_on_open_drives_and_zeroes_on_shutdown() {
     let reports = reports.lock().unwrap();
     assert!(reports.iter().any(|r| r.duty == [46; 4]));
     assert_eq!(reports.last(), Some(&WheelReport::STOP));
-    assert!(bridge.stats().acks.load(Ordering::Relaxed) > 0, "acks are read");
 }
 
 #[test]
