@@ -68,8 +68,9 @@ pub struct Outcome {
     pub sim_time_s: f64,
     /// The course finished (not cut off by the step limit).
     pub completed: bool,
-    /// Twists the safety gate refused (non-finite or beyond the robot's sanity bound).
-    pub refused: u64,
+    /// Twists the safety gate refused (non-finite or beyond the robot's sanity bound); `None`
+    /// where nobody reports it (`omni demo`: the simulator process does not publish it yet).
+    pub refused: Option<u64>,
 }
 
 /// The stack, wired.
@@ -186,7 +187,7 @@ impl Lockstep {
             steps: self.tick,
             sim_time_s: end_s,
             completed,
-            refused: self.refused,
+            refused: Some(self.refused),
             waypoints: self.tracker.into_results(),
         }
     }

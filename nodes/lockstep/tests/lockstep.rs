@@ -31,7 +31,7 @@ fn run(setup: &Setup) -> (Outcome, Vec<StepRow>) {
     let mut rows = Vec::new();
     let outcome = Lockstep::new(setup).run(1_000_000, |r| rows.push(*r));
     assert!(outcome.completed, "the course did not finish: {outcome:?}");
-    assert_eq!(outcome.refused, 0);
+    assert_eq!(outcome.refused, Some(0));
     (outcome, rows)
 }
 

@@ -34,7 +34,8 @@ pub struct BridgeSetup {
 /// Refused or undecodable commands are logged at most this often (with a count of the rest).
 const WARN_EVERY: Duration = Duration::from_secs(2);
 
-/// Serves until SIGINT/SIGTERM. On every way out (signal, error, panic) the motors get zeros.
+/// Serves until a stop signal (SIGINT, SIGTERM, SIGHUP, SIGQUIT). On every way out (signal,
+/// error, panic) the motors get zeros.
 pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
     serial::install_panic_hook();
     let clock = *node.clock();

@@ -310,20 +310,32 @@ fn omni_drive_jogs_then_leaves_the_motors_at_zero() {
 }
 
 #[test]
-fn sigterm_leaves_zeros_last_on_the_wire() {
-    let mut rig = Rig::new("sigterm", &[]);
-    rig.zenoh.drive(Some(Twist2::new(0.25, 0.0, 0.0)));
-    rig.wait_moving(4);
-    rig.bridge().signal(libc::SIGTERM);
-    let status = rig.bridge().wait_exit(TIMEOUT).expect("the bridge did not stop on SIGTERM");
-    assert!(status.success(), "{status}\n{}", rig.bridge().log());
-    // Once the board has seen the port close it has read everything written before.
-    assert!(rig.emu().wait_for_close(TIMEOUT));
-    let records = rig.emu().records();
-    let n = records.len();
-    let last: Vec<(u8, i16)> = records[n - 4..].iter().map(|r| (r.port, r.duty)).collect();
-    assert_eq!(last, vec![(3, 0), (2, 0), (11, 0), (10, 0)], "zeros last on the wire");
-    assert!(rig.bridge().log().contains("motors zeroed, port closed"));
+fn every_stop_signal_leaves_zeros_last_on_the_wire() {
+    // SIGHUP: what a bridge started over SSH gets when the session drops.
+    for (sig, name) in [
+        (libc::SIGTERM, "SIGTERM"),
+        (libc::SIGINT, "SIGINT"),
+        (libc::SIGHUP, "SIGHUP"),
+        (libc::SIGQUIT, "SIGQUIT"),
+    ] {
+        let mut rig = Rig::new(&format!("stop-{name}"), &[]);
+        rig.zenoh.drive(Some(Twist2::new(0.25, 0.0, 0.0)));
+        rig.wait_moving(4);
+        rig.bridge().signal(sig);
+        let status = rig
+            .bridge()
+            .wait_exit(TIMEOUT)
+            .unwrap_or_else(|| panic!("the bridge did not stop on {name}"));
+        assert!(status.success(), "{name}: {status}\n{}", rig.bridge().log());
+        // Once the board has seen the port close it has read everything written before.
+        assert!(rig.emu().wait_for_close(TIMEOUT), "{name}");
+        let records = rig.emu().records();
+        let n = records.len();
+        let last: Vec<(u8, i16)> = records[n - 4..].iter().map(|r| (r.port, r.duty)).collect();
+        assert_eq!(last, vec![(3, 0), (2, 0), (11, 0), (10, 0)], "{name}: zeros last on the wire");
+        let log = rig.bridge().log();
+        assert!(log.contains("motors zeroed, port closed") && log.contains(name), "{name}: {log}");
+    }
 }
 
 /// Undecodable or refused samples on `cmd/twist`, each with the right type's encoding unless

@@ -6,7 +6,7 @@
 //! * [`Node`]: a session + the robot's name + a liveliness token + typed publishers and
 //!   subscribers ([`pubsub`], [`subscription`]) whose message type fixes key, encoding,
 //!   codec and QoS ([`qos`]: one table for every topic).
-//! * [`clock`], [`shutdown`], [`logging`]: monotonic time for the cores, SIGINT/SIGTERM,
+//! * [`clock`], [`shutdown`], [`logging`]: monotonic time for the cores, the stop signals,
 //!   `tracing` with `RUST_LOG` and [`RateLimit`]ed warnings.
 
 pub mod args;

@@ -147,7 +147,7 @@ pub struct RouterArgs {
 }
 
 /// `omni router`: zenoh itself in router mode, listening on `--listen` (default
-/// tcp/127.0.0.1:7447), until SIGINT/SIGTERM.
+/// tcp/127.0.0.1:7447), until a stop signal.
 pub fn run_router(args: RouterArgs) -> Result<()> {
     omni_runtime::logging::init();
     let mut zenoh = args.zenoh;

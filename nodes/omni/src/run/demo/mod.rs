@@ -40,7 +40,10 @@ pub struct Args {
     /// The robot (default: the built-in configs/robot.toml).
     #[arg(long, value_name = "FILE")]
     pub robot_config: Option<PathBuf>,
-    /// Print one JSON object (the shape of `omni simulate --json`) instead of the table.
+    /// Print one JSON object (the shape of `omni simulate --json`) instead of the table. Its
+    /// count per waypoint (and in the table) is `statuses`: status reports the controller sent
+    /// while driving there, one per controller step (it steps on every pose, 50 per second),
+    /// not `omni simulate`'s `steps` (control ticks of dt_s).
     #[arg(long)]
     pub json: bool,
     /// Trajectory plot (.svg or .png).
@@ -186,9 +189,9 @@ fn finish(watch: &Watch, waypoints: &[Pose2], args: &Args, started: Instant) -> 
     crate::plot::write_trajectory(&args.plot, &plot)
         .with_context(|| format!("writing the plot {}", args.plot.display()))?;
     if args.json {
-        simulate::print_json(&outcome, wall_time_s)?;
+        simulate::print_json(&outcome, wall_time_s, simulate::Counts::Statuses)?;
     } else {
-        simulate::print_waypoints(&outcome);
+        simulate::print_waypoints(&outcome, simulate::Counts::Statuses);
         println!("wall time {wall_time_s:.1} s");
         if let Some(s) = watch.first_motion_s {
             println!("first motion command {s:.2} s after start");

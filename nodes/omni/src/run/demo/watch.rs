@@ -118,10 +118,12 @@ impl Watch {
             waypoints: self.tracker.results().to_vec(),
             final_estimate: self.pose.unwrap_or_default(),
             final_truth: self.truth.unwrap_or_default(),
+            // Status reports while driving (see `Counts::Statuses`), not control ticks.
             steps: self.tracker.statuses(),
             sim_time_s: self.samples.last().map_or(0.0, |s| s.t_s),
             completed: self.done(),
-            refused: 0,
+            // Not known across processes: printed nowhere rather than as a made-up 0.
+            refused: None,
         }
     }
 }

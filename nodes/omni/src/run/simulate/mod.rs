@@ -21,7 +21,6 @@ use omni_mecanum::wrap_angle;
 use omni_planner::Course;
 use omni_protocol::Pose2;
 use omni_simulator::PlantConfig;
-use serde::Serialize;
 
 use crate::BadInput;
 use crate::configs::{self, load_with_origin};
@@ -46,7 +45,8 @@ pub struct Args {
     /// Run the course this many times (overrides the course's `loops`).
     #[arg(long, value_name = "N")]
     pub loops: Option<u32>,
-    /// Print one JSON object instead of the table.
+    /// Print one JSON object instead of the table. `steps` (per waypoint, in the table too)
+    /// counts control ticks of dt_s spent driving there; the top-level `steps` every tick run.
     #[arg(long)]
     pub json: bool,
     /// Write every step as CSV.
@@ -132,29 +132,24 @@ pub fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     })
 }
 
-#[derive(Serialize)]
-struct JsonWaypoint {
-    goal: [f64; 3],
-    steps: u64,
-    reached: bool,
-    estimate: [f64; 3],
-    truth: [f64; 3],
+/// What the per-waypoint count in the table and the JSON counts, and under which name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Counts {
+    /// `steps`: control ticks of `dt_s` spent driving to the waypoint (`omni simulate`, the
+    /// seed's count of `move_to` calls); the total is every tick run.
+    Ticks,
+    /// `statuses`: status reports the controller sent while driving to it (`omni demo`: one
+    /// per controller step, which runs on every pose, 50 per second with the simulator).
+    Statuses,
 }
 
-#[derive(Serialize)]
-struct JsonFinal {
-    estimate: [f64; 3],
-    truth: [f64; 3],
-}
-
-#[derive(Serialize)]
-struct JsonSummary {
-    waypoints: Vec<JsonWaypoint>,
-    #[serde(rename = "final")]
-    final_: JsonFinal,
-    steps: u64,
-    sim_time_s: f64,
-    wall_time_s: f64,
+impl Counts {
+    pub fn name(self) -> &'static str {
+        match self {
+            Counts::Ticks => "steps",
+            Counts::Statuses => "statuses",
+        }
+    }
 }
 
 fn triple(p: Pose2) -> [f64; 3] {
@@ -219,7 +214,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 
     if args.json {
-        print_json(&outcome, wall_time_s)?;
+        print_json(&outcome, wall_time_s, Counts::Ticks)?;
     } else {
         print_table(&prepared, &outcome, wall_time_s);
     }
@@ -236,27 +231,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 /// The `--json` object (also printed by `omni demo --json`).
-pub fn print_json(outcome: &Outcome, wall_time_s: f64) -> anyhow::Result<()> {
-    let summary = JsonSummary {
-        waypoints: outcome
-            .waypoints
-            .iter()
-            .map(|w| JsonWaypoint {
-                goal: triple(w.goal),
-                steps: w.steps,
-                reached: w.reached,
-                estimate: triple(w.estimate),
-                truth: triple(w.truth),
+pub fn print_json(outcome: &Outcome, wall_time_s: f64, counts: Counts) -> anyhow::Result<()> {
+    let waypoints: Vec<serde_json::Value> = outcome
+        .waypoints
+        .iter()
+        .map(|w| {
+            serde_json::json!({
+                "goal": triple(w.goal),
+                counts.name(): w.steps,
+                "reached": w.reached,
+                "estimate": triple(w.estimate),
+                "truth": triple(w.truth),
             })
-            .collect(),
-        final_: JsonFinal {
-            estimate: triple(outcome.final_estimate),
-            truth: triple(outcome.final_truth),
+        })
+        .collect();
+    let summary = serde_json::json!({
+        "waypoints": waypoints,
+        "final": {
+            "estimate": triple(outcome.final_estimate),
+            "truth": triple(outcome.final_truth),
         },
-        steps: outcome.steps,
-        sim_time_s: outcome.sim_time_s,
-        wall_time_s,
-    };
+        counts.name(): outcome.steps,
+        "sim_time_s": outcome.sim_time_s,
+        "wall_time_s": wall_time_s,
+    });
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     serde_json::to_writer(&mut out, &summary)?;
@@ -276,7 +274,7 @@ fn print_table(prepared: &Prepared, outcome: &Outcome, wall_time_s: f64) {
         prepared.plant_origin,
         prepared.setup.dt_s
     );
-    print_waypoints(outcome);
+    print_waypoints(outcome, Counts::Ticks);
     let reached = outcome.waypoints.iter().filter(|w| w.reached).count();
     println!(
         "{reached} of {} goals reached in {} steps: {:.2} s simulated in {:.3} s ({:.0} steps/s)",
@@ -286,18 +284,18 @@ fn print_table(prepared: &Prepared, outcome: &Outcome, wall_time_s: f64) {
         wall_time_s,
         outcome.steps as f64 / wall_time_s.max(1e-9),
     );
-    if outcome.refused > 0 {
-        println!("{} twists refused by the safety gate", outcome.refused);
+    if let Some(refused) = outcome.refused.filter(|&n| n > 0) {
+        println!("{refused} twists refused by the safety gate");
     }
 }
 
 /// The per-waypoint table and the final line (also printed by `omni demo`).
-pub fn print_waypoints(outcome: &Outcome) {
+pub fn print_waypoints(outcome: &Outcome, counts: Counts) {
     println!(
-        "{:>5}  {:<26} {:>6}  {:<26} {:<26} {:>8} {:>8} {:>8} {:>8}",
+        "{:>5}  {:<26} {:>8}  {:<26} {:<26} {:>8} {:>8} {:>8} {:>8}",
         "#",
         "goal (x m, y m, th rad)",
-        "steps",
+        counts.name(),
         "estimate",
         "truth",
         "err cm",
@@ -311,7 +309,7 @@ pub fn print_waypoints(outcome: &Outcome) {
         let (d_cm, d_deg) = errors(w.truth, w.estimate);
         let mark = if w.reached { "" } else { "  not reached" };
         println!(
-            "{:>5}  {:<26} {:>6}  {:<26} {:<26} {:>8.2} {:>8.2} {:>8.2} {:>8.2}{mark}",
+            "{:>5}  {:<26} {:>8}  {:<26} {:<26} {:>8.2} {:>8.2} {:>8.2} {:>8.2}{mark}",
             n + 1,
             fmt_pose(w.goal),
             w.steps,
