@@ -17,3 +17,16 @@ pub fn make_this_thread_realtime() -> std::io::Result<()> {
     let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
     if rc == 0 { Ok(()) } else { Err(std::io::Error::from_raw_os_error(rc)) }
 }
+
+/// The nice value the motor bridge asks for: its Zenoh threads (which receive the commands the
+/// deadman is timed from) get the CPU ahead of a build or a camera pipeline at nice 0.
+pub const BRIDGE_NICE: i32 = -10;
+
+/// Sets the calling thread's nice value; threads it starts afterwards inherit it, so call it
+/// before starting any (Linux keeps nice per thread). Needs CAP_SYS_NICE to go below 0 (the
+/// systemd unit sets `Nice=` itself).
+pub fn set_nice(nice: i32) -> std::io::Result<()> {
+    // SAFETY: setpriority only reads its integer arguments; who = 0 is the calling thread.
+    let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) };
+    if rc == 0 { Ok(()) } else { Err(std::io::Error::last_os_error()) }
+}

@@ -72,6 +72,14 @@ impl Args {
 
 pub fn run(args: Args) -> Result<()> {
     omni_runtime::logging::init();
+    // Before any thread starts, so that all of them inherit it.
+    let nice = omni_megapi::realtime::BRIDGE_NICE;
+    match omni_megapi::realtime::set_nice(nice) {
+        Ok(()) => tracing::info!(nice, "the bridge's threads run ahead of normal processes"),
+        Err(e) => tracing::warn!(
+            "cannot set nice {nice} ({e}): commands may reach the bridge late under load"
+        ),
+    }
     let robot = configs::robot(args.robot_config.as_deref())?;
     let setup = BridgeSetup {
         port: args.port.clone(),
