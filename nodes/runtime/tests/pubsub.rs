@@ -57,15 +57,8 @@ async fn typed_pubsub_drops_garbage_and_keeps_only_the_newest_command() {
     // A state stream blocks under congestion: a FIFO subscriber gets every sample, in order.
     let mut poses = b.subscriber::<PoseEstimate>().await.unwrap();
     let pose_publisher = a.publisher::<PoseEstimate>().await.unwrap();
-    let pose_probe = std::sync::Arc::clone(poses.stats());
-    let mut n = 0.0;
-    while pose_probe.received() == 0 {
-        pose_publisher.put(pose(n)).await.unwrap();
-        n += 1.0;
-        tokio::time::sleep(Duration::from_millis(20)).await;
-        assert!(n < 500.0, "the pose subscription never matched");
-    }
-    while poses.try_recv().is_some() {}
+    let matched = pose_publisher.wait_for_subscriber(Duration::from_secs(10)).await;
+    assert!(matched, "the pose subscription never matched");
     for i in 0..10 {
         pose_publisher.put(pose(100.0 + f64::from(i))).await.unwrap();
     }
@@ -88,15 +81,8 @@ async fn typed_pubsub_drops_garbage_and_keeps_only_the_newest_command() {
     let mut latest = b.latest::<TwistCmd>().await.unwrap();
     let publisher = a.publisher::<TwistCmd>().await.unwrap();
     assert_eq!(publisher.key().to_string(), "omni/rt1/cmd/twist");
-    let probe = std::sync::Arc::clone(fifo.stats());
-    let mut n = 0.0;
-    while probe.received() == 0 {
-        publisher.put(twist(n)).await.unwrap();
-        n += 1.0;
-        tokio::time::sleep(Duration::from_millis(20)).await;
-        assert!(n < 500.0, "the twist subscription never matched");
-    }
-    while fifo.try_recv().is_some() {}
+    let matched = publisher.wait_for_subscriber(Duration::from_secs(10)).await;
+    assert!(matched, "the twist subscription never matched");
     for i in 0..10 {
         publisher.put(twist(100.0 + f64::from(i))).await.unwrap();
     }
