@@ -1,3 +1,6 @@
+//! `omni`: the one binary. Every node and every tool is a subcommand; the code is in the
+//! library (`lib.rs`), one room per kind of job.
+
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
