@@ -58,7 +58,16 @@ impl BridgeConfig {
     }
 }
 
-/// A model of the serial link's transmit queue: bytes leave at the baud rate.
+/// How fast the model lets bytes leave, as a share of the nominal baud rate. A line paced at
+/// exactly its nominal rate turns any shortfall of the reader (a USB adapter a little off
+/// rate, a board or an emulator that falls behind) into a backlog, and on a pty the kernel's
+/// queue does not show it: measured, the emulated board ran up to 350 ms behind the duties the
+/// bridge had written. 5 % of headroom lets the far side catch up (304 updates/s at most at
+/// 115200 baud instead of 320).
+pub const LINE_RATE_SHARE: f64 = 0.95;
+
+/// A model of the serial link's transmit queue: bytes leave at [`LINE_RATE_SHARE`] of the baud
+/// rate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinkPacer {
     byte_s: f64,
@@ -68,7 +77,10 @@ pub struct LinkPacer {
 
 impl LinkPacer {
     pub fn new(baud: u32) -> Self {
-        Self { byte_s: wire::link_time_s(1, baud), busy_until_s: f64::NEG_INFINITY }
+        Self {
+            byte_s: wire::link_time_s(1, baud) / LINE_RATE_SHARE,
+            busy_until_s: f64::NEG_INFINITY,
+        }
     }
 
     /// Link time still queued at `now_s`, seconds.

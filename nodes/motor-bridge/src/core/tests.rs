@@ -4,6 +4,8 @@ use super::*;
 use omni_mecanum::RobotConfig;
 
 const UPDATE_S: f64 = 0.003125;
+/// An update's time on the model's line, which runs at `LINE_RATE_SHARE` of the baud rate.
+const MODEL_UPDATE_S: f64 = UPDATE_S / crate::config::LINE_RATE_SHARE;
 
 fn config() -> BridgeConfig {
     BridgeConfig { settle_s: 0.0, request_version: false, ..BridgeConfig::default() }
@@ -126,20 +128,21 @@ fn pacer_keeps_at_most_one_update_behind_the_one_on_the_wire() {
         t = core.next_wake_s(t);
     }
     let max = queued_after_write.iter().cloned().fold(0.0, f64::max);
-    assert!(max <= 1.5 * UPDATE_S + 1e-9, "{max}");
+    assert!(max <= 1.5 * MODEL_UPDATE_S + 1e-9, "{max}");
     // Woken when the core says, the link never idles: one update per update period.
     let min = queued_after_write.iter().cloned().fold(f64::INFINITY, f64::min);
-    assert!(min >= UPDATE_S - 1e-9, "{min}");
+    assert!(min >= MODEL_UPDATE_S - 1e-9, "{min}");
 }
 
 #[test]
 fn a_full_kernel_queue_holds_writes_back() {
     let mut core = serving(config());
     core.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.01).unwrap();
-    // The kernel still holds 100 bytes (8.7 ms): wait.
+    // The kernel still holds 100 bytes (8.7 ms at the baud rate, 9.1 ms on the model's line): wait.
     assert_eq!(core.step(0.01, Some(100)).write, None);
     let wake = core.next_wake_s(0.01);
-    assert!((wake - (0.01 + 100.0 / 11520.0 - 0.5 * UPDATE_S)).abs() < 1e-9, "{wake}");
+    let byte_s = 1.0 / 11520.0 / crate::config::LINE_RATE_SHARE;
+    assert!((wake - (0.01 + 100.0 * byte_s - 0.5 * UPDATE_S)).abs() < 1e-9, "{wake}");
     assert!(core.step(wake, Some(0)).write.is_some());
 }
 

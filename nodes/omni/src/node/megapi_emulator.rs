@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use omni_mecanum::RobotConfig;
 use omni_megapi::emulator::{Emulator, EmulatorConfig, MotorListener, MotorRecord};
-use omni_protocol::{Header, Pose2, PoseEstimate, Topic};
+use omni_protocol::{Header, Pose2, PoseEstimate, Topic, Twist2};
 use omni_runtime::{CommonArgs, Node};
 use omni_simulator::Plant;
 use tracing::info;
@@ -74,6 +74,19 @@ impl PlantDrive {
             self.plant.step(self.duty, (to - self.at).as_secs_f64());
             self.at = to;
         }
+    }
+
+    /// The plant as it is at `to`, without moving its clock. Only frames advance the plant:
+    /// the link model dates a frame found waiting to when it really crossed the line, which
+    /// can be before `now`; had the truth ticker advanced the plant to `now`, such a frame's
+    /// duty would start late by the difference (up to the 100 ms the model allows), and the
+    /// truth would drift from what the wheels were told.
+    fn pose_at(&self, to: Instant) -> (Pose2, Twist2) {
+        let mut ahead = self.plant.clone();
+        if to > self.at {
+            ahead.step(self.duty, (to - self.at).as_secs_f64());
+        }
+        (ahead.pose(), ahead.world_twist())
     }
 
     fn on_motor(&mut self, r: &MotorRecord) {
@@ -154,15 +167,11 @@ pub fn run(args: Args) -> Result<()> {
                             break;
                         }
                         _ = ticker.tick() => {
-                            let msg = {
-                                let mut p = plant.lock().unwrap_or_else(|e| e.into_inner());
-                                p.advance(Instant::now());
-                                PoseEstimate {
-                                    header: Header::default(),
-                                    pose: p.plant.pose(),
-                                    twist: p.plant.world_twist(),
-                                }
-                            };
+                            let (pose, twist) = plant
+                                .lock()
+                                .unwrap_or_else(|e| e.into_inner())
+                                .pose_at(Instant::now());
+                            let msg = PoseEstimate { header: Header::default(), pose, twist };
                             truth.put(msg).await?;
                         }
                     }
