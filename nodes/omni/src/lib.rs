@@ -32,3 +32,18 @@ pub fn exit_code(err: &anyhow::Error) -> u8 {
     });
     if bad_input { 2 } else { 1 }
 }
+
+/// Parses `omni <extra...>` into one subcommand's flags, for the subcommands' unit tests.
+#[cfg(test)]
+pub(crate) fn parse_flags<A: clap::Args>(extra: &[&str]) -> A {
+    use clap::Parser;
+
+    #[derive(Debug, Parser)]
+    struct Cli<A: clap::Args> {
+        #[command(flatten)]
+        args: A,
+    }
+
+    let argv = std::iter::once("omni").chain(extra.iter().copied());
+    Cli::<A>::try_parse_from(argv).expect("test flags parse").args
+}

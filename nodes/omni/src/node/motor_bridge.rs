@@ -97,20 +97,10 @@ pub fn run(args: Args) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use clap::Parser;
-
     use super::*;
 
-    #[derive(Debug, Parser)]
-    struct Cli {
-        #[command(flatten)]
-        args: Args,
-    }
-
     fn parse(extra: &[&str]) -> Args {
-        let mut argv = vec!["omni"];
-        argv.extend_from_slice(extra);
-        Cli::try_parse_from(argv).unwrap().args
+        crate::parse_flags(extra)
     }
 
     #[test]

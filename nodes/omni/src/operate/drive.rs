@@ -180,23 +180,11 @@ pub fn run_estop(args: EstopArgs) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use clap::Parser;
-
     use super::*;
-
-    #[derive(Debug, Parser)]
-    struct Cli {
-        #[command(flatten)]
-        args: Args,
-    }
 
     #[test]
     fn bad_drive_flags_are_bad_input() {
-        let parse = |extra: &[&str]| {
-            let mut argv = vec!["omni"];
-            argv.extend_from_slice(extra);
-            Cli::try_parse_from(argv).unwrap().args
-        };
+        let parse = |extra: &[&str]| crate::parse_flags::<Args>(extra);
         assert!(parse(&["--vx", "-0.2", "--wz", "0.5"]).check().is_ok());
         for bad in [
             &["--vx", "nan"][..],
