@@ -5,7 +5,10 @@ use serde::{Deserialize, Serialize};
 use crate::codec::InvalidValue;
 use crate::common::{Header, Twist2, Wheel};
 
-/// `cmd/twist`: the velocity the robot should move at now.
+/// `cmd/twist/<source>`: the velocity one command source (`teleop`, `controller`, ...) wants the
+/// robot to move at now. The bridge obeys the highest-priority source that is still talking
+/// (`robot.toml` `[sources]`); the source is the key's last chunk, so the router's ACL can tell
+/// who may speak as which source.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct TwistCmd {
@@ -20,37 +23,68 @@ impl TwistCmd {
     }
 }
 
-/// The longest e-stop reason carried; longer ones are cut (on a char boundary).
+/// The longest free-text reason carried; longer ones are cut (on a char boundary).
 pub const ESTOP_REASON_MAX_BYTES: usize = 256;
 
-/// `cmd/estop`: engage stops the motors and latches until an explicit release.
+/// `reason` cut to at most `max` bytes on a char boundary.
+pub(crate) fn cut(reason: &str, max: usize) -> String {
+    let mut end = reason.len().min(max);
+    while !reason.is_char_boundary(end) {
+        end -= 1;
+    }
+    reason[..end].to_owned()
+}
+
+pub(crate) fn check_len(
+    what: &'static str,
+    field: &'static str,
+    s: &str,
+    max: usize,
+) -> Result<(), InvalidValue> {
+    if s.len() > max {
+        return Err(InvalidValue { what, field, value: s.len() as f64 });
+    }
+    Ok(())
+}
+
+/// `cmd/estop`: stops the motors and latches until an explicit [`EStopRelease`]. Any sample on
+/// this key engages, even one that does not decode (a broken e-stop must never fail open).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct EStop {
     pub header: Header,
-    pub engaged: bool,
-    /// Free text for the logs.
+    /// Free text for the logs and `state/bridge`.
     pub reason: String,
 }
 
 impl EStop {
-    pub fn new(header: Header, engaged: bool, reason: &str) -> Self {
-        let mut end = reason.len().min(ESTOP_REASON_MAX_BYTES);
-        while !reason.is_char_boundary(end) {
-            end -= 1;
-        }
-        Self { header, engaged, reason: reason[..end].to_owned() }
+    pub fn new(header: Header, reason: &str) -> Self {
+        Self { header, reason: cut(reason, ESTOP_REASON_MAX_BYTES) }
     }
 
     pub(crate) fn check(&self) -> Result<(), InvalidValue> {
-        if self.reason.len() > ESTOP_REASON_MAX_BYTES {
-            return Err(InvalidValue {
-                what: "EStop",
-                field: "reason (length)",
-                value: self.reason.len() as f64,
-            });
-        }
-        Ok(())
+        check_len("EStop", "reason (length)", &self.reason, ESTOP_REASON_MAX_BYTES)
+    }
+}
+
+/// `cmd/estop_release`: releases a latched e-stop; the wheels stay at zero until the next
+/// command. A key of its own, so the router's ACL can let anyone stop the robot and only an
+/// operator release it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+pub struct EStopRelease {
+    pub header: Header,
+    /// Free text for the logs and `state/bridge`.
+    pub reason: String,
+}
+
+impl EStopRelease {
+    pub fn new(header: Header, reason: &str) -> Self {
+        Self { header, reason: cut(reason, ESTOP_REASON_MAX_BYTES) }
+    }
+
+    pub(crate) fn check(&self) -> Result<(), InvalidValue> {
+        check_len("EStopRelease", "reason (length)", &self.reason, ESTOP_REASON_MAX_BYTES)
     }
 }
 

@@ -8,16 +8,17 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 use thiserror::Error;
 
-use crate::cmd::{EStop, TwistCmd, WheelDutyCmd};
+use crate::cmd::{EStop, EStopRelease, TwistCmd, WheelDutyCmd};
 use crate::common::Header;
 use crate::keys::Topic;
 use crate::plan::{Goal, GoalStatus};
-use crate::state::{PoseEstimate, WheelState};
+use crate::state::{BridgeStatus, PoseEstimate, WheelState};
 
 /// The most bytes one decode may claim for variable-length data (strings). Without a limit a
 /// crafted length prefix makes bincode try a huge allocation and abort the process (upstream
-/// bincode issue 764). Our largest message is well under 300 bytes.
-pub const DECODE_LIMIT_BYTES: usize = 1024;
+/// bincode issue 764). Our largest message, a [`BridgeStatus`] with every text at its limit, is
+/// under 1,100 bytes.
+pub const DECODE_LIMIT_BYTES: usize = 2048;
 
 /// The MIME-like prefix of every Omni encoding string.
 pub const ENCODING_PREFIX: &str = "application/x-omni-bincode";
@@ -99,9 +100,13 @@ macro_rules! message {
 message!(Goal, "omni.Goal", 1, Topic::PlanGoal, Goal::check);
 message!(GoalStatus, "omni.GoalStatus", 1, Topic::PlanStatus, GoalStatus::check);
 message!(TwistCmd, "omni.TwistCmd", 1, Topic::CmdTwist, TwistCmd::check);
-message!(EStop, "omni.EStop", 1, Topic::CmdEStop, EStop::check);
+// Version 2: the engage key only engages (release has its own key and type).
+message!(EStop, "omni.EStop", 2, Topic::CmdEStop, EStop::check);
+message!(EStopRelease, "omni.EStopRelease", 1, Topic::CmdEStopRelease, EStopRelease::check);
 message!(WheelDutyCmd, "omni.WheelDutyCmd", 1, Topic::CmdWheelDuty, WheelDutyCmd::check);
-message!(WheelState, "omni.WheelState", 1, Topic::StateWheels, WheelState::check);
+// Version 2: cumulative wheel angles.
+message!(WheelState, "omni.WheelState", 2, Topic::StateWheels, WheelState::check);
+message!(BridgeStatus, "omni.BridgeStatus", 1, Topic::StateBridge, BridgeStatus::check);
 message!(PoseEstimate, "omni.PoseEstimate", 1, Topic::StatePose, PoseEstimate::check);
 
 /// Encodes a message: version byte, then bincode.
@@ -161,8 +166,10 @@ pub enum AnyMessage {
     GoalStatus(GoalStatus),
     TwistCmd(TwistCmd),
     EStop(EStop),
+    EStopRelease(EStopRelease),
     WheelDutyCmd(WheelDutyCmd),
     WheelState(WheelState),
+    BridgeStatus(BridgeStatus),
     PoseEstimate(PoseEstimate),
 }
 
@@ -188,6 +195,14 @@ macro_rules! with_message_type {
                 type $T = $crate::EStop;
                 $body
             }
+            n if n == <$crate::EStopRelease>::TYPE_NAME => {
+                type $T = $crate::EStopRelease;
+                $body
+            }
+            n if n == <$crate::BridgeStatus>::TYPE_NAME => {
+                type $T = $crate::BridgeStatus;
+                $body
+            }
             n if n == <$crate::WheelDutyCmd>::TYPE_NAME => {
                 type $T = $crate::WheelDutyCmd;
                 $body
@@ -206,13 +221,15 @@ macro_rules! with_message_type {
 }
 
 /// Every message type's name, for help texts.
-pub const TYPE_NAMES: [&str; 7] = [
+pub const TYPE_NAMES: [&str; 9] = [
     Goal::TYPE_NAME,
     GoalStatus::TYPE_NAME,
     TwistCmd::TYPE_NAME,
     EStop::TYPE_NAME,
+    EStopRelease::TYPE_NAME,
     WheelDutyCmd::TYPE_NAME,
     WheelState::TYPE_NAME,
+    BridgeStatus::TYPE_NAME,
     PoseEstimate::TYPE_NAME,
 ];
 
@@ -223,7 +240,17 @@ macro_rules! any_from {
         }
     )*};
 }
-any_from!(Goal, GoalStatus, TwistCmd, EStop, WheelDutyCmd, WheelState, PoseEstimate);
+any_from!(
+    Goal,
+    GoalStatus,
+    TwistCmd,
+    EStop,
+    EStopRelease,
+    WheelDutyCmd,
+    WheelState,
+    BridgeStatus,
+    PoseEstimate
+);
 
 impl AnyMessage {
     /// Decodes a payload by its Zenoh encoding string.
@@ -242,6 +269,8 @@ impl AnyMessage {
             AnyMessage::GoalStatus(_) => GoalStatus::TYPE_NAME,
             AnyMessage::TwistCmd(_) => TwistCmd::TYPE_NAME,
             AnyMessage::EStop(_) => EStop::TYPE_NAME,
+            AnyMessage::EStopRelease(_) => EStopRelease::TYPE_NAME,
+            AnyMessage::BridgeStatus(_) => BridgeStatus::TYPE_NAME,
             AnyMessage::WheelDutyCmd(_) => WheelDutyCmd::TYPE_NAME,
             AnyMessage::WheelState(_) => WheelState::TYPE_NAME,
             AnyMessage::PoseEstimate(_) => PoseEstimate::TYPE_NAME,
@@ -254,6 +283,8 @@ impl AnyMessage {
             AnyMessage::GoalStatus(m) => &m.header,
             AnyMessage::TwistCmd(m) => &m.header,
             AnyMessage::EStop(m) => &m.header,
+            AnyMessage::EStopRelease(m) => &m.header,
+            AnyMessage::BridgeStatus(m) => &m.header,
             AnyMessage::WheelDutyCmd(m) => &m.header,
             AnyMessage::WheelState(m) => &m.header,
             AnyMessage::PoseEstimate(m) => &m.header,

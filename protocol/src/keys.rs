@@ -23,6 +23,11 @@ pub enum KeyError {
     NotOmni(String),
     #[error("key {key:?}: unknown topic {topic:?} (known: {known})")]
     UnknownTopic { key: String, topic: String, known: String },
+    #[error(
+        "key {key:?}: {topic} names its command source as its last chunk ({topic}/teleop, \
+         {topic}/controller, ...)"
+    )]
+    NoSource { key: String, topic: Topic },
 }
 
 const NAME_MAX: usize = 64;
@@ -58,9 +63,16 @@ impl RobotName {
         &self.0
     }
 
-    /// The key of `topic` for this robot.
+    /// The key of `topic` for this robot. On a per-source topic ([`Topic::per_source`]) it is
+    /// the pattern of every source (`cmd/twist/*`): subscribe to it, publish with
+    /// [`RobotName::source_key`].
     pub fn key(&self, topic: Topic) -> Key {
-        Key { robot: self.clone(), topic }
+        Key { robot: self.clone(), topic, source: None }
+    }
+
+    /// The key one command source speaks on, e.g. `omni/<robot>/cmd/twist/teleop`.
+    pub fn source_key(&self, topic: Topic, source: &SourceName) -> Key {
+        Key { robot: self.clone(), topic, source: Some(source.clone()) }
     }
 
     /// `omni/<robot>/**`: everything this robot says.
@@ -99,31 +111,69 @@ impl fmt::Display for RobotName {
     }
 }
 
+/// A validated command-source name (`teleop`, `controller`): one key chunk.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct SourceName(String);
+
+impl SourceName {
+    pub fn new(name: &str) -> Result<Self, KeyError> {
+        check_chunk("command source", name)?;
+        Ok(Self(name.to_owned()))
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl FromStr for SourceName {
+    type Err = KeyError;
+    fn from_str(s: &str) -> Result<Self, KeyError> {
+        SourceName::new(s)
+    }
+}
+
+impl fmt::Display for SourceName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
 /// Every data topic of DESIGN.md section 2. Each message type names its own
 /// ([`crate::Message::TOPIC`]), so a publisher cannot put a twist on the pose key by a typo.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Topic {
     PlanGoal,
     PlanStatus,
+    /// `cmd/twist/<source>`: one key per command source.
     CmdTwist,
     CmdEStop,
+    CmdEStopRelease,
     CmdWheelDuty,
     StateWheels,
+    StateBridge,
     StatePose,
     SimTruth,
 }
 
 impl Topic {
-    pub const ALL: [Topic; 8] = [
+    pub const ALL: [Topic; 10] = [
         Topic::PlanGoal,
         Topic::PlanStatus,
         Topic::CmdTwist,
         Topic::CmdEStop,
+        Topic::CmdEStopRelease,
         Topic::CmdWheelDuty,
         Topic::StateWheels,
+        Topic::StateBridge,
         Topic::StatePose,
         Topic::SimTruth,
     ];
+
+    /// Whether the topic has one key per command source (`cmd/twist/<source>`).
+    pub const fn per_source(self) -> bool {
+        matches!(self, Topic::CmdTwist)
+    }
 
     /// The key suffix after `omni/<robot>/`.
     pub const fn as_str(self) -> &'static str {
@@ -132,8 +182,10 @@ impl Topic {
             Topic::PlanStatus => "plan/status",
             Topic::CmdTwist => "cmd/twist",
             Topic::CmdEStop => "cmd/estop",
+            Topic::CmdEStopRelease => "cmd/estop_release",
             Topic::CmdWheelDuty => "cmd/wheel_duty",
             Topic::StateWheels => "state/wheels",
+            Topic::StateBridge => "state/bridge",
             Topic::StatePose => "state/pose",
             Topic::SimTruth => "sim/truth",
         }
@@ -150,16 +202,32 @@ impl fmt::Display for Topic {
     }
 }
 
-/// A full data key: `omni/<robot>/<topic>`.
+/// A full data key: `omni/<robot>/<topic>`, and `omni/<robot>/<topic>/<source>` on a
+/// per-source topic.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct Key {
     pub robot: RobotName,
     pub topic: Topic,
+    /// The command source of a per-source topic; `None` there means every source (`*`).
+    pub source: Option<SourceName>,
+}
+
+impl Key {
+    /// Whether this key is a pattern (every source of a per-source topic): subscribe to it,
+    /// never publish on it.
+    pub fn is_pattern(&self) -> bool {
+        self.topic.per_source() && self.source.is_none()
+    }
 }
 
 impl fmt::Display for Key {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{PREFIX}/{}/{}", self.robot, self.topic)
+        write!(f, "{PREFIX}/{}/{}", self.robot, self.topic)?;
+        match (&self.source, self.topic.per_source()) {
+            (Some(source), true) => write!(f, "/{source}"),
+            (_, true) => f.write_str("/*"),
+            _ => Ok(()),
+        }
     }
 }
 
@@ -173,22 +241,33 @@ impl FromStr for Key {
         let (robot, topic) =
             rest.split_once('/').ok_or_else(|| KeyError::NotOmni(key.to_owned()))?;
         let robot = RobotName::new(robot)?;
+        if let Some((root, source)) = topic.rsplit_once('/')
+            && let Some(t) = Topic::parse(root).filter(|t| t.per_source())
+        {
+            let source = if source == "*" { None } else { Some(SourceName::new(source)?) };
+            return Ok(Key { robot, topic: t, source });
+        }
         let topic = Topic::parse(topic).ok_or_else(|| KeyError::UnknownTopic {
             key: key.to_owned(),
             topic: topic.to_owned(),
             known: Topic::ALL.map(Topic::as_str).join(", "),
         })?;
-        Ok(Key { robot, topic })
+        if topic.per_source() {
+            return Err(KeyError::NoSource { key: key.to_owned(), topic });
+        }
+        Ok(Key { robot, topic, source: None })
     }
 }
 
 /// Short names for a robot's topics on the command line: `omni echo pose` is
 /// `omni echo state/pose`.
-pub const ALIASES: [(&str, Topic); 8] = [
+pub const ALIASES: [(&str, Topic); 10] = [
     ("pose", Topic::StatePose),
     ("wheels", Topic::StateWheels),
+    ("bridge", Topic::StateBridge),
     ("twist", Topic::CmdTwist),
     ("estop", Topic::CmdEStop),
+    ("release", Topic::CmdEStopRelease),
     ("wheel_duty", Topic::CmdWheelDuty),
     ("goal", Topic::PlanGoal),
     ("status", Topic::PlanStatus),
@@ -245,7 +324,9 @@ pub fn key_arg(arg: &str, scope: RobotScope<'_>) -> Result<String, KeyArgError> 
     } else if let Some(abs) = arg.strip_prefix('/') {
         Ok(abs.to_owned())
     } else if let Some(topic) = Topic::from_alias(arg) {
-        Ok(format!("{PREFIX}/{scope}/{topic}"))
+        // Every source of a per-source topic.
+        let sources = if topic.per_source() { "/*" } else { "" };
+        Ok(format!("{PREFIX}/{scope}/{topic}{sources}"))
     } else if arg.contains('/') || arg.contains('*') {
         Ok(format!("{PREFIX}/{scope}/{arg}"))
     } else {
@@ -264,13 +345,30 @@ mod tests {
     #[test]
     fn key_round_trip_for_every_topic() {
         let robot = RobotName::new("rb5-01").unwrap();
+        let teleop = SourceName::new("teleop").unwrap();
         for topic in Topic::ALL {
             let key = robot.key(topic);
             let text = key.to_string();
             assert!(text.starts_with("omni/rb5-01/"));
             assert_eq!(text.parse::<Key>().unwrap(), key);
+            assert_eq!(key.is_pattern(), topic.per_source());
+            let key = robot.source_key(topic, &teleop);
+            assert_eq!(key.to_string().parse::<Key>().unwrap().to_string(), key.to_string());
         }
-        assert_eq!(robot.key(Topic::CmdTwist).to_string(), "omni/rb5-01/cmd/twist");
+        assert_eq!(robot.key(Topic::CmdTwist).to_string(), "omni/rb5-01/cmd/twist/*");
+        let key = robot.source_key(Topic::CmdTwist, &teleop);
+        assert_eq!(key.to_string(), "omni/rb5-01/cmd/twist/teleop");
+        assert_eq!("omni/rb5-01/cmd/twist/teleop".parse::<Key>().unwrap(), key);
+        assert_eq!(robot.key(Topic::CmdEStopRelease).to_string(), "omni/rb5-01/cmd/estop_release");
+    }
+
+    #[test]
+    fn a_twist_key_names_its_source() {
+        let err = "omni/r/cmd/twist".parse::<Key>().unwrap_err().to_string();
+        assert!(err.contains("cmd/twist/teleop"), "{err}");
+        assert!("omni/r/cmd/twist/a b".parse::<Key>().is_err());
+        assert!(SourceName::new("tele/op").is_err());
+        assert!("omni/r/cmd/estop/teleop".parse::<Key>().is_err());
     }
 
     #[test]
@@ -312,7 +410,8 @@ mod tests {
         assert_eq!(key_arg("**", one).unwrap(), "omni/rb5/**");
         assert_eq!(key_arg("omni/*/cmd/twist", one).unwrap(), "omni/*/cmd/twist");
         assert_eq!(key_arg("/demo/x", one).unwrap(), "demo/x");
-        assert_eq!(key_arg("twist", RobotScope::Any).unwrap(), "omni/*/cmd/twist");
+        assert_eq!(key_arg("twist", RobotScope::Any).unwrap(), "omni/*/cmd/twist/*");
+        assert_eq!(key_arg("bridge", one).unwrap(), "omni/rb5/state/bridge");
         assert_eq!(key_arg("state/pose", RobotScope::Any).unwrap(), "omni/*/state/pose");
         let err = key_arg("poze", one).unwrap_err().to_string();
         assert!(

@@ -16,9 +16,9 @@ pub mod keys;
 pub mod plan;
 pub mod state;
 
-pub use cmd::{EStop, TwistCmd, WheelDutyCmd};
+pub use cmd::{EStop, EStopRelease, TwistCmd, WheelDutyCmd};
 pub use codec::{AnyMessage, DecodeError, Message, decode, encode};
 pub use common::{Header, Pose2, Twist2, Wheel};
-pub use keys::{Key, KeyArgError, KeyError, RobotName, RobotScope, Topic};
+pub use keys::{Key, KeyArgError, KeyError, RobotName, RobotScope, SourceName, Topic};
 pub use plan::{Goal, GoalState, GoalStatus, Hold, Tolerance};
-pub use state::{PoseEstimate, WheelState};
+pub use state::{BridgeStatus, LinkStatus, PoseEstimate, WheelState};

@@ -47,8 +47,31 @@ proptest! {
     }
 
     #[test]
-    fn estop_round_trips(h in header(), engaged in any::<bool>(), reason in ".{0,80}") {
-        round_trip(EStop::new(h, engaged, &reason));
+    fn estop_round_trips(h in header(), reason in ".{0,80}") {
+        round_trip(EStop::new(h, &reason));
+        round_trip(EStopRelease::new(h, &reason));
+    }
+
+    #[test]
+    fn bridge_status_round_trips(h in header(), estop in prop::option::of(".{0,300}"),
+                                 deadman in any::<bool>(), source in prop::option::of("[a-z]{1,20}"),
+                                 link in 0..4usize, err in prop::option::of(".{0,300}"),
+                                 rate in 0.0f64..1000.0, refused in any::<u64>()) {
+        let link = [LinkStatus::Open, LinkStatus::Retrying, LinkStatus::Closed, LinkStatus::Simulated][link];
+        let status = BridgeStatus {
+            header: h,
+            node: "motor-bridge".into(),
+            estop,
+            deadman,
+            source,
+            link,
+            link_error: err.clone(),
+            firmware: Some("09.01.016".into()),
+            updates_per_s: rate,
+            refused,
+            last_refusal: err,
+        }.bounded();
+        round_trip(status);
     }
 
     #[test]
@@ -58,8 +81,9 @@ proptest! {
 
     #[test]
     fn wheel_state_round_trips(h in header(), omega in prop::array::uniform4(finite()),
-                               duty in prop::array::uniform4(-255i16..=255)) {
-        round_trip(WheelState { header: h, omega, duty });
+                               duty in prop::array::uniform4(-255i16..=255),
+                               angle_rad in prop::array::uniform4(finite())) {
+        round_trip(WheelState { header: h, omega, duty, angle_rad });
     }
 
     #[test]
@@ -77,6 +101,7 @@ fn wheel_state() -> WheelState {
         header: Header::new(300, 42),
         omega: [7.0562, -7.0562, 0.0, 28.2248],
         duty: [50, -50, 0, 200],
+        angle_rad: [1.5, -1.5, 0.0, 6.0],
     }
 }
 
@@ -101,7 +126,7 @@ fn every_decode_error_kind() {
     );
 
     // An EStop whose reason claims 2^32 bytes: refused before any allocation.
-    let mut huge = vec![EStop::VERSION, 0, 0, 1];
+    let mut huge = vec![EStop::VERSION, 0, 0];
     huge.extend_from_slice(&[0xfc, 0xff, 0xff, 0xff, 0xff]);
     assert_eq!(decode::<EStop>(&huge), Err(DecodeError::OverLimit { ty: "omni.EStop" }));
 
@@ -168,8 +193,10 @@ fn each_type_has_its_own_topic() {
         GoalStatus::TOPIC,
         TwistCmd::TOPIC,
         EStop::TOPIC,
+        EStopRelease::TOPIC,
         WheelDutyCmd::TOPIC,
         WheelState::TOPIC,
+        BridgeStatus::TOPIC,
         PoseEstimate::TOPIC,
     ];
     assert_eq!(TwistCmd::TOPIC.as_str(), "cmd/twist");
@@ -209,6 +236,28 @@ fn wire_md_twist_cmd_dump_is_exact() {
 fn wire_md_wheel_state_dump_is_exact() {
     let bytes = encode(&wheel_state());
     assert_eq!(hex(&wire_dump("WheelState")), hex(&bytes));
+}
+
+#[test]
+fn the_largest_bridge_status_fits_the_decode_limit() {
+    let long = "é".repeat(400);
+    let status = BridgeStatus {
+        header: Header::new(u64::MAX, u64::MAX),
+        node: long.clone(),
+        estop: Some(long.clone()),
+        deadman: true,
+        source: Some(long.clone()),
+        link: LinkStatus::Retrying,
+        link_error: Some(long.clone()),
+        firmware: Some(long.clone()),
+        updates_per_s: 1.0,
+        refused: u64::MAX,
+        last_refusal: Some(long),
+    }
+    .bounded();
+    let bytes = encode(&status);
+    assert!(bytes.len() <= DECODE_LIMIT_BYTES, "{} bytes", bytes.len());
+    assert_eq!(decode::<BridgeStatus>(&bytes).unwrap(), status);
 }
 
 #[test]

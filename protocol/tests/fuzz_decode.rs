@@ -76,4 +76,6 @@ fn random_bytes_never_panic_or_overallocate() {
     hammer::<WheelDutyCmd>(5);
     hammer::<WheelState>(6);
     hammer::<PoseEstimate>(7);
+    hammer::<EStopRelease>(8);
+    hammer::<BridgeStatus>(9);
 }

@@ -10,8 +10,8 @@ use std::time::Duration;
 
 use omni_protocol::codec::Message;
 use omni_protocol::{
-    EStop, Goal, GoalState, GoalStatus, Header, Pose2, PoseEstimate, Tolerance, Topic, Twist2,
-    TwistCmd, Wheel, WheelDutyCmd, WheelState,
+    EStop, Goal, GoalState, GoalStatus, Header, Pose2, PoseEstimate, SourceName, Tolerance, Topic,
+    Twist2, TwistCmd, Wheel, WheelDutyCmd, WheelState,
 };
 use omni_runtime::{Node, Qos};
 use omni_tests::{Proc, Stack, eventually, run};
@@ -22,12 +22,20 @@ const WAIT: Duration = Duration::from_secs(20);
 /// The runtime's publisher (header seq from 0, wall-clock stamp, the type's key, encoding and
 /// codec), blocking on every topic, commands included: what a test counts as published is then
 /// what was sent. (Commands drop under congestion by design; see `record_1khz_60s_benchmark`.)
+/// The command source the test's twists come from.
+const SOURCE: &str = "teleop";
+
 struct Sender<T: Message>(omni_runtime::Publisher<T>);
 
 impl<T: Message> Sender<T> {
     async fn new(node: &Node, topic: Topic) -> Sender<T> {
         let qos = Qos { congestion_control: CongestionControl::Block, ..Qos::of(topic) };
-        Sender(node.publisher_with(topic, qos).await.expect("publisher"))
+        let key = if topic.per_source() {
+            node.robot().source_key(topic, &SourceName::new(SOURCE).unwrap())
+        } else {
+            node.robot().key(topic)
+        };
+        Sender(node.publisher_with(key, qos).await.expect("publisher"))
     }
 
     async fn put(&mut self, msg: T) -> T {
@@ -96,6 +104,7 @@ fn wheels(i: u64) -> WheelState {
         header: Header::default(),
         omega: [0.1 * d as f64, -0.2, 0.3, 1e-7],
         duty: [d, -d, 0, 255],
+        angle_rad: [i as f64, -0.5, 0.0, 1e9],
     }
 }
 
@@ -115,7 +124,10 @@ fn record_writes_json_with_schemas_and_every_published_message() {
     let out = dir.join("run.mcap");
     start_recorder(&mut stack, &out, &[]);
     let robot = stack.robot.clone();
-    let key = |t: Topic| format!("omni/{robot}/{t}");
+    let key = |t: Topic| {
+        let source = if t.per_source() { format!("/{SOURCE}") } else { String::new() };
+        format!("omni/{robot}/{t}{source}")
+    };
     let raw_key = format!("omni/{robot}/debug/text");
 
     let mut published: BTreeMap<String, usize> = BTreeMap::new();
@@ -173,7 +185,7 @@ fn record_writes_json_with_schemas_and_every_published_message() {
                 *published.entry(raw_key.clone()).or_default() += 1;
             }
         }
-        estop_pub.put(EStop::new(Header::default(), true, "test ✓")).await;
+        estop_pub.put(EStop::new(Header::default(), "test ✓")).await;
         duty_pub
             .put(WheelDutyCmd { header: Header::default(), wheel: Wheel::RearLeft, duty: -40 })
             .await;
@@ -663,6 +675,7 @@ fn replay_into_a_fresh_estimator_reproduces_the_poses() {
                     header: Header::default(),
                     omega: [v - w, v + w, v - w * 0.5, v + w * 0.5],
                     duty: [20, 21, 22, 23],
+                    angle_rad: [t, -t, 2.0 * t, 0.0],
                 })
                 .await;
         }

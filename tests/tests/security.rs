@@ -122,7 +122,7 @@ async fn check_policy(etc: &EtcOmni, laptop: &str, nodes_at: &str, bridge_at: &s
     for user in ["planner", "estimator", "viewer", "bridge"] {
         let s = open_as(etc.config(laptop), nodes_at.to_owned(), user).await;
         sync(&s, &robot, &inbox, user).await;
-        for topic in ["cmd/twist", "cmd/estop", "cmd/wheel_duty"] {
+        for topic in ["cmd/twist/teleop", "cmd/estop", "cmd/wheel_duty"] {
             s.put(format!("omni/{robot}/{topic}"), format!("{user}-command")).await.unwrap();
         }
         s.put(format!("omni/{robot}/plan/goal"), format!("{user}-goal")).await.unwrap();
@@ -142,7 +142,7 @@ async fn check_policy(etc: &EtcOmni, laptop: &str, nodes_at: &str, bridge_at: &s
     // In the dictionary but in no subject: connects, and can do nothing.
     let guest = open_as(etc.config(laptop), nodes_at.to_owned(), GUEST.0).await;
     guest.put(format!("omni/{robot}/state/pose"), "guest-telemetry").await.unwrap();
-    guest.put(format!("omni/{robot}/cmd/twist"), "guest-command").await.unwrap();
+    guest.put(format!("omni/{robot}/cmd/twist/teleop"), "guest-command").await.unwrap();
     // Nothing of the guest's can come back to prove its puts were processed; the planner's
     // sync after them (round trips through the router) gives them ample time to arrive.
     let planner = open_as(etc.config(laptop), nodes_at.to_owned(), "planner").await;
@@ -158,7 +158,7 @@ async fn check_policy(etc: &EtcOmni, laptop: &str, nodes_at: &str, bridge_at: &s
         let s = open_as(etc.config(laptop), nodes_at.to_owned(), user).await;
         sync(&s, &robot, &inbox, user).await;
         let twist = format!("{user}-twist");
-        s.put(format!("omni/{robot}/cmd/twist"), twist.clone()).await.unwrap();
+        s.put(format!("omni/{robot}/cmd/twist/teleop"), twist.clone()).await.unwrap();
         eventually(&format!("{user}'s twist at the bridge"), || inbox.has(&twist)).await;
         s.close().await.unwrap();
     }

@@ -195,7 +195,10 @@ async fn two_robots_on_one_router_do_not_hear_each_other() {
     .await;
 
     // Drive robot one only.
-    let cmd = one.publisher::<TwistCmd>().await.unwrap();
+    let cmd = one
+        .source_publisher::<TwistCmd>(&omni_protocol::SourceName::new("teleop").unwrap())
+        .await
+        .unwrap();
     let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
     while truth1.peek().map_or(0.0, |p| p.msg.pose.x) < 0.05 {
         cmd.put(TwistCmd { header: Header::default(), twist: Twist2::new(0.3, 0.0, 0.0) })
@@ -218,7 +221,7 @@ async fn an_undecodable_twist_is_counted_and_dropped_and_nothing_moves() {
     let node = Node::start("watch", &stack.client_args()).await.unwrap();
     let mut truth = node.latest_on::<PoseEstimate>(Topic::SimTruth).await.unwrap();
     until("the simulator running", Duration::from_secs(10), || truth.peek().is_some()).await;
-    let key = format!("omni/{}/cmd/twist", stack.robot);
+    let key = format!("omni/{}/cmd/twist/teleop", stack.robot);
     // Garbage with the right encoding, a valid twist with a NaN, and a pose on the twist key.
     let mut nan = omni_protocol::encode(&TwistCmd {
         header: Header::default(),

@@ -68,6 +68,8 @@ pub fn to_wire(msg: &AnyMessage) -> (Vec<u8>, &'static str) {
         AnyMessage::GoalStatus(m) => wire(m),
         AnyMessage::TwistCmd(m) => wire(m),
         AnyMessage::EStop(m) => wire(m),
+        AnyMessage::EStopRelease(m) => wire(m),
+        AnyMessage::BridgeStatus(m) => wire(m),
         AnyMessage::WheelDutyCmd(m) => wire(m),
         AnyMessage::WheelState(m) => wire(m),
         AnyMessage::PoseEstimate(m) => wire(m),

@@ -56,9 +56,25 @@ fn json_round_trip_gives_the_exact_wire_bytes() {
             header: Header::new(u64::MAX, 5),
             omega: [1.5, -2.25, 1e-300, 7.0],
             duty: [-255, 0, 17, 255],
+            angle_rad: [1e9, -0.5, 0.0, 3.25],
         }
         .into(),
-        omni_protocol::EStop::new(Header::new(0, 0), true, "bumper \"hit\" ✓").into(),
+        omni_protocol::EStop::new(Header::new(0, 0), "bumper \"hit\" ✓").into(),
+        omni_protocol::EStopRelease::new(Header::new(1, 0), "checked").into(),
+        omni_protocol::BridgeStatus {
+            header: Header::new(3, 4),
+            node: "motor-bridge".into(),
+            estop: Some("button".into()),
+            deadman: false,
+            source: Some("teleop".into()),
+            link: omni_protocol::LinkStatus::Retrying,
+            link_error: Some("cannot open: No such file".into()),
+            firmware: None,
+            updates_per_s: 49.5,
+            refused: 2,
+            last_refusal: None,
+        }
+        .into(),
     ];
     for msg in msgs {
         let (wire, _) = to_wire(&msg);

@@ -87,6 +87,10 @@
 mod params;
 pub mod shell;
 
+/// The command source the controller speaks as (`cmd/twist/controller`; `robot.toml`
+/// `[sources]` ranks it).
+pub const SOURCE: &str = "controller";
+
 use std::f64::consts::TAU;
 
 use omni_mecanum::{frames, wrap_angle};

@@ -8,12 +8,14 @@
 use std::time::Duration;
 
 use anyhow::Result;
-use omni_protocol::{EStop, Goal, GoalStatus, Header, PoseEstimate, Twist2, TwistCmd};
+use omni_protocol::{
+    EStop, EStopRelease, Goal, GoalStatus, Header, PoseEstimate, SourceName, Twist2, TwistCmd,
+};
 use omni_runtime::Node;
 use tokio::time::Instant;
 use tracing::info;
 
-use crate::{Controller, ControllerParams};
+use crate::{Controller, ControllerParams, SOURCE};
 
 /// How often a controller whose output is zero steps without a new pose or goal: faster than
 /// any sane `command_timeout_s` (default 0.3 s) and than a pose timeout needs (a stale pose
@@ -25,7 +27,8 @@ pub async fn run(node: &Node, params: ControllerParams) -> Result<()> {
     let mut goals = node.latest::<Goal>().await?;
     let mut poses = node.latest::<PoseEstimate>().await?;
     let mut estops = node.subscriber::<EStop>().await?;
-    let twists = node.publisher::<TwistCmd>().await?;
+    let mut releases = node.subscriber::<EStopRelease>().await?;
+    let twists = node.source_publisher::<TwistCmd>(&SourceName::new(SOURCE)?).await?;
     let statuses = node.publisher::<GoalStatus>().await?;
     let clock = *node.clock();
     let period = Duration::from_secs_f64(params.dt_s);
@@ -38,7 +41,8 @@ pub async fn run(node: &Node, params: ControllerParams) -> Result<()> {
             _ = &mut shutdown => break,
             Some(goal) = goals.changed() => controller.on_goal(&goal.msg),
             Some(pose) = poses.changed() => controller.on_pose(&pose.msg, clock.at_s(pose.received)),
-            Some(estop) = estops.recv() => controller.on_estop(estop.msg.engaged),
+            Some(_) = estops.recv() => controller.on_estop(true),
+            Some(_) = releases.recv() => controller.on_estop(false),
             () = tokio::time::sleep_until(next_tick) => {}
         }
         let out = controller.step(clock.now_s());

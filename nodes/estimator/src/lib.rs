@@ -1,18 +1,21 @@
 //! `omni-estimator`: dead reckoning from the wheels.
 //!
-//! The core is [`Estimator`]: a pure struct (no I/O, no clock). Each `state/wheels` sample says
-//! what the four wheels were commanded from its stamp on (after saturation, quantisation and dead
-//! zone), and the MegaPi holds a duty until the next one. So on each new sample the estimator
-//! integrates the *previous* sample's omegas over the interval between the two stamps: forward
-//! kinematics to a constant body twist, then the exact SE(2) motion
-//! ([`omni_mecanum::integrate_body_twist`]), no Euler sub-steps. The published pose is the pose
-//! at the new sample's stamp; its twist is the new sample's, in the world frame.
+//! The core is [`Estimator`]: a pure struct (no I/O, no clock). Each `state/wheels` sample carries
+//! each wheel's cumulative angle (the integral of every duty the bridge wrote, however many came
+//! between two samples) and what the wheels are commanded from its stamp on. So on each new
+//! sample the estimator takes what each wheel turned since the previous one, maps it through the
+//! forward kinematics to a body displacement, and moves the pose by the exact SE(2) motion of
+//! that displacement spread evenly over the interval ([`omni_mecanum::integrate_body_twist`]),
+//! no Euler sub-steps. The published pose is the pose at the new sample's stamp; its twist is
+//! the new sample's omegas, in the world frame.
 //!
 //! Intervals that make no sense are not integrated: the estimator re-baselines (takes the new
 //! stamp as the start of the next interval, keeps the pose) and counts it. That covers a stamp
 //! that goes backwards or is not finite (a restarted or jumping sender clock) and a gap longer
 //! than [`Estimator::max_interval_s`]: with no reports for that long, what the wheels did is
 //! unknown (the bridge's deadman has stopped them long before), so guessing would only add error.
+//! A sequence number that does not grow (the publisher restarted, its angles from zero) also
+//! re-baselines.
 
 pub mod shell;
 
@@ -26,6 +29,12 @@ pub struct Estimator {
     pose: Pose2,
     /// Body twist of the newest sample's omegas: what the robot does from `stamp_s` on.
     body: Twist2,
+    /// The newest sample's omegas, rad/s.
+    omega: [f64; 4],
+    /// The wheel angles at `stamp_s` (the newest sample's, moved on by [`Estimator::advance_to`]).
+    angle_rad: [f64; 4],
+    /// The newest sample's sequence number.
+    seq: Option<u64>,
     stamp_s: Option<f64>,
     max_interval_s: f64,
     rebaselines: u64,
@@ -41,6 +50,9 @@ impl Estimator {
             geometry,
             pose: initial,
             body: Twist2::ZERO,
+            omega: [0.0; 4],
+            angle_rad: [0.0; 4],
+            seq: None,
             stamp_s: None,
             max_interval_s: Self::DEFAULT_MAX_INTERVAL_S,
             rebaselines: 0,
@@ -58,30 +70,57 @@ impl Estimator {
     }
 
     /// A wheel sample stamped `stamp_s` (seconds on the sender's clock, the header's stamp):
-    /// integrates the previous sample up to it, then holds this one's omegas. Non-finite omegas
-    /// (never on the wire: the codec refuses them) are held as zero and counted.
+    /// moves the pose by what the wheels turned since the previous sample, then holds this one's
+    /// omegas. Non-finite omegas or angles (never on the wire: the codec refuses them) are held
+    /// as zero and counted.
     pub fn on_wheels(&mut self, wheels: &WheelState, stamp_s: f64) -> PoseEstimate {
-        self.advance_to(stamp_s);
-        if wheels.omega.iter().all(|w| w.is_finite()) {
+        let restarted = self.seq.is_some_and(|seq| wheels.header.seq <= seq);
+        self.seq = Some(wheels.header.seq);
+        let finite = wheels.omega.iter().chain(&wheels.angle_rad).all(|w| w.is_finite());
+        let restarted = restarted && finite;
+        match self.stamp_s {
+            Some(t) if !restarted && finite && self.integrable(stamp_s - t) => {
+                let turned: [f64; 4] =
+                    std::array::from_fn(|i| wheels.angle_rad[i] - self.angle_rad[i]);
+                // The displacement as a constant body twist over one unit of time: the same
+                // arc as spreading it over the interval.
+                self.pose = integrate_body_twist(self.pose, self.geometry.forward(turned), 1.0);
+            }
+            None => {}
+            Some(_) => self.rebaselines += 1,
+        }
+        if stamp_s.is_finite() {
+            self.stamp_s = Some(stamp_s);
+        }
+        if finite {
+            self.omega = wheels.omega;
+            self.angle_rad = wheels.angle_rad;
             self.body = self.geometry.forward(wheels.omega);
         } else {
+            self.omega = [0.0; 4];
             self.body = Twist2::ZERO;
-            self.rebaselines += 1;
         }
         self.estimate()
     }
 
+    fn integrable(&self, dt: f64) -> bool {
+        dt.is_finite() && dt >= 0.0 && dt <= self.max_interval_s
+    }
+
     /// The pose at `now_s` with the newest sample's omegas still in effect (the MegaPi holds
     /// them), which becomes the start of the next interval: the same as receiving a sample that
-    /// repeats the newest omegas at `now_s`. Lets a caller with its own clock (the lockstep
-    /// simulator, a timer in a shell) have the pose at a given time.
+    /// repeats the newest omegas at `now_s`, angles moved on accordingly. Lets a caller with its
+    /// own clock (the lockstep simulator, a timer in a shell) have the pose at a given time.
     pub fn advance_to(&mut self, now_s: f64) -> PoseEstimate {
         match self.stamp_s {
             Some(t) => {
                 let dt = now_s - t;
-                if dt.is_finite() && dt >= 0.0 && dt <= self.max_interval_s {
+                if self.integrable(dt) {
                     if dt > 0.0 {
                         self.pose = integrate_body_twist(self.pose, self.body, dt);
+                        for (a, w) in self.angle_rad.iter_mut().zip(self.omega) {
+                            *a += w * dt;
+                        }
                     }
                 } else {
                     self.rebaselines += 1;

@@ -1,4 +1,4 @@
-//! The estimator core: exact integration of the previous sample, and its guards.
+//! The estimator core: exact integration of what the wheels turned, and its guards.
 
 use std::f64::consts::{FRAC_PI_2, PI};
 
@@ -8,8 +8,43 @@ use omni_protocol::{Header, Pose2, Twist2, WheelState};
 
 const G: Geometry = Geometry::SEED;
 
-fn wheels(body: Twist2) -> WheelState {
-    WheelState { header: Header::default(), omega: G.inverse(body), duty: [0; 4] }
+/// A publisher of wheel states as the bridge is one: its angles integrate every omega it held
+/// (`hold`) whether or not it published them.
+#[derive(Default)]
+struct Wheels {
+    seq: u64,
+    omega: [f64; 4],
+    angle_rad: [f64; 4],
+    t: Option<f64>,
+}
+
+impl Wheels {
+    /// Holds `body`'s wheel speeds from `t` on, without publishing.
+    fn hold(&mut self, body: Twist2, t: f64) {
+        if let Some(t0) = self.t
+            && t > t0
+        {
+            for (a, w) in self.angle_rad.iter_mut().zip(self.omega) {
+                *a += w * (t - t0);
+            }
+        }
+        if t.is_finite() {
+            self.t = Some(t);
+        }
+        self.omega = G.inverse(body);
+    }
+
+    /// Holds `body` from `t` on and publishes that.
+    fn sample(&mut self, body: Twist2, t: f64) -> WheelState {
+        self.hold(body, t);
+        self.seq += 1;
+        WheelState {
+            header: Header::new(self.seq, 0),
+            omega: self.omega,
+            duty: [0; 4],
+            angle_rad: self.angle_rad,
+        }
+    }
 }
 
 fn close(a: Pose2, b: Pose2, eps: f64) -> bool {
@@ -19,16 +54,37 @@ fn close(a: Pose2, b: Pose2, eps: f64) -> bool {
 #[test]
 fn integrates_the_previous_sample_over_the_interval() {
     let mut e = Estimator::new(G, Pose2::default());
+    let mut w = Wheels::default();
     // The first sample only starts the clock.
-    let p = e.on_wheels(&wheels(Twist2::new(0.2, 0.0, 0.0)), 10.0);
+    let p = e.on_wheels(&w.sample(Twist2::new(0.2, 0.0, 0.0), 10.0), 10.0);
     assert_eq!(p.pose, Pose2::default());
     assert!((p.twist.vx - 0.2).abs() < 1e-12, "the twist is the newest sample's");
     // Half a second of driving forward, then a turn command: the turn has not happened yet.
-    let p = e.on_wheels(&wheels(Twist2::new(0.0, 0.0, 1.0)), 10.5);
+    let p = e.on_wheels(&w.sample(Twist2::new(0.0, 0.0, 1.0), 10.5), 10.5);
     assert!(close(p.pose, Pose2::new(0.1, 0.0, 0.0), 1e-12), "{p:?}");
     assert!(p.twist.vx.abs() < 1e-12 && (p.twist.wz - 1.0).abs() < 1e-12);
-    let p = e.on_wheels(&wheels(Twist2::ZERO), 11.0);
+    let p = e.on_wheels(&w.sample(Twist2::ZERO, 11.0), 11.0);
     assert!(close(p.pose, Pose2::new(0.1, 0.0, 0.5), 1e-12), "{p:?}");
+}
+
+#[test]
+fn every_duty_between_two_samples_counts() {
+    // The bridge writes at 300 Hz and publishes at 50 Hz: the angles carry what the unpublished
+    // writes did. Forward 0.1 s, turn 0.1 s, strafe 0.1 s, all between two samples.
+    let mut e = Estimator::new(G, Pose2::default());
+    let mut w = Wheels::default();
+    e.on_wheels(&w.sample(Twist2::new(0.3, 0.0, 0.0), 0.0), 0.0);
+    w.hold(Twist2::new(0.0, 0.0, 1.0), 0.1);
+    w.hold(Twist2::new(0.0, 0.2, 0.0), 0.2);
+    let p = e.on_wheels(&w.sample(Twist2::ZERO, 0.3), 0.3).pose;
+    // Each wheel turned what the three holds add up to: in total 0.03 m forward, 0.02 m left and
+    // 0.1 rad, taken as one arc (exact for the angles, an arc for the path).
+    let exact =
+        omni_mecanum::integrate_body_twist(Pose2::default(), Twist2::new(0.03, 0.02, 0.1), 1.0);
+    assert!(close(p, exact, 1e-12), "{p:?} vs {exact:?}");
+    // Without the angles (the previous sample's omega held over the interval) it would be
+    // 0.09 m forward: the unpublished writes would be lost.
+    assert!((p.x - 0.09).abs() > 0.05);
 }
 
 #[test]
@@ -36,11 +92,12 @@ fn arcs_are_exact_whatever_the_intervals() {
     // vx = 0.2 m/s, wz = 0.5 rad/s: a circle of radius 0.4 m about (0, 0.4).
     let body = Twist2::new(0.2, 0.0, 0.5);
     let mut e = Estimator::new(G, Pose2::default());
+    let mut w = Wheels::default();
     let mut t = 0.0;
-    e.on_wheels(&wheels(body), t);
+    e.on_wheels(&w.sample(body, t), t);
     for i in 0..200 {
         t += 0.01 + 0.07 * ((i * 7919) % 13) as f64 / 13.0;
-        let p = e.on_wheels(&wheels(body), t).pose;
+        let p = e.on_wheels(&w.sample(body, t), t).pose;
         let r = (p.x.powi(2) + (p.y - 0.4).powi(2)).sqrt();
         assert!((r - 0.4).abs() < 1e-9, "off the circle by {}", r - 0.4);
         assert!((wrap_angle(p.theta - 0.5 * t)).abs() < 1e-9);
@@ -50,54 +107,66 @@ fn arcs_are_exact_whatever_the_intervals() {
 #[test]
 fn the_world_twist_is_rotated_by_the_heading() {
     let mut e = Estimator::new(G, Pose2::new(1.0, 2.0, FRAC_PI_2));
-    let p = e.on_wheels(&wheels(Twist2::new(0.3, 0.0, 0.0)), 0.0);
+    let mut w = Wheels::default();
+    let p = e.on_wheels(&w.sample(Twist2::new(0.3, 0.0, 0.0), 0.0), 0.0);
     assert!(p.twist.vx.abs() < 1e-12 && (p.twist.vy - 0.3).abs() < 1e-12);
-    let p = e.on_wheels(&wheels(Twist2::new(0.3, 0.0, 0.0)), 1.0);
+    let p = e.on_wheels(&w.sample(Twist2::new(0.3, 0.0, 0.0), 1.0), 1.0);
     assert!(close(p.pose, Pose2::new(1.0, 2.3, FRAC_PI_2), 1e-12), "{p:?}");
 }
 
 #[test]
 fn backward_and_huge_intervals_rebaseline() {
-    let fwd = wheels(Twist2::new(0.2, 0.0, 0.0));
+    let fwd = Twist2::new(0.2, 0.0, 0.0);
     let mut e = Estimator::new(G, Pose2::default());
-    e.on_wheels(&fwd, 5.0);
+    let mut w = Wheels::default();
+    e.on_wheels(&w.sample(fwd, 5.0), 5.0);
     // The sender's clock jumped back: nothing is integrated, the new stamp is the baseline.
-    let p = e.on_wheels(&fwd, 4.0);
+    let p = e.on_wheels(&w.sample(fwd, 4.0), 4.0);
     assert_eq!((p.pose, e.rebaselines()), (Pose2::default(), 1));
-    let p = e.on_wheels(&fwd, 4.5);
+    let p = e.on_wheels(&w.sample(fwd, 4.5), 4.5);
     assert!(close(p.pose, Pose2::new(0.1, 0.0, 0.0), 1e-12), "counted from the new baseline");
     // Ten seconds without a report: unknown, not integrated.
-    let p = e.on_wheels(&fwd, 14.5);
+    let p = e.on_wheels(&w.sample(fwd, 14.5), 14.5);
     assert!(close(p.pose, Pose2::new(0.1, 0.0, 0.0), 1e-12));
     assert_eq!(e.rebaselines(), 2);
-    // A non-finite stamp neither integrates nor moves the baseline.
-    e.on_wheels(&fwd, f64::NAN);
-    let p = e.on_wheels(&fwd, 15.0);
+    // A non-finite stamp neither integrates nor moves the time baseline.
+    e.on_wheels(&w.sample(fwd, f64::NAN), f64::NAN);
+    let p = e.on_wheels(&w.sample(fwd, 15.0), 15.0);
     assert!(close(p.pose, Pose2::new(0.2, 0.0, 0.0), 1e-12), "{p:?}");
-    // Non-finite omegas are held as zero.
-    let mut bad = fwd;
+    assert_eq!(e.rebaselines(), 3);
+    // Non-finite omegas are held as zero (and the sample's angles not trusted).
+    let mut bad = w.sample(fwd, 15.5);
     bad.omega[2] = f64::NAN;
     e.on_wheels(&bad, 15.5);
-    let p = e.on_wheels(&fwd, 16.5);
-    assert!(close(p.pose, Pose2::new(0.3, 0.0, 0.0), 1e-12), "{p:?}");
+    assert_eq!(e.estimate().twist, Twist2::ZERO);
     assert_eq!(e.rebaselines(), 4);
+    // The publisher restarted: sequence numbers and angles start again; re-baselined.
+    let mut again = Wheels::default();
+    let p = e.on_wheels(&again.sample(fwd, 16.0), 16.0);
+    assert!(close(p.pose, Pose2::new(0.2, 0.0, 0.0), 1e-12), "{p:?}");
+    assert_eq!(e.rebaselines(), 5);
+    let p = e.on_wheels(&again.sample(fwd, 16.5), 16.5);
+    assert!(close(p.pose, Pose2::new(0.3, 0.0, 0.0), 1e-12), "{p:?}");
     // The limit is a setting.
     let mut long = Estimator::new(G, Pose2::default()).with_max_interval_s(100.0);
-    long.on_wheels(&fwd, 0.0);
-    assert!((long.on_wheels(&fwd, 10.0).pose.x - 2.0).abs() < 1e-12);
+    let mut w = Wheels::default();
+    long.on_wheels(&w.sample(fwd, 0.0), 0.0);
+    assert!((long.on_wheels(&w.sample(fwd, 10.0), 10.0).pose.x - 2.0).abs() < 1e-12);
 }
 
 #[test]
 fn advance_to_is_a_repeated_sample_and_reset_moves_the_pose() {
-    let turn = wheels(Twist2::new(0.1, 0.05, -0.7));
+    let turn = Twist2::new(0.1, 0.05, -0.7);
     let mut a = Estimator::new(G, Pose2::new(0.0, 0.0, PI));
     let mut b = a.clone();
-    a.on_wheels(&turn, 0.0);
-    b.on_wheels(&turn, 0.0);
+    let (mut wa, mut wb) = (Wheels::default(), Wheels::default());
+    a.on_wheels(&wa.sample(turn, 0.0), 0.0);
+    b.on_wheels(&wb.sample(turn, 0.0), 0.0);
     a.advance_to(0.3);
-    let pa = a.on_wheels(&wheels(Twist2::ZERO), 0.8);
-    b.on_wheels(&turn, 0.3);
-    let pb = b.on_wheels(&wheels(Twist2::ZERO), 0.8);
+    wa.hold(turn, 0.3);
+    let pa = a.on_wheels(&wa.sample(Twist2::ZERO, 0.8), 0.8);
+    b.on_wheels(&wb.sample(turn, 0.3), 0.3);
+    let pb = b.on_wheels(&wb.sample(Twist2::ZERO, 0.8), 0.8);
     assert!(close(pa.pose, pb.pose, 1e-12));
     assert!(pa.pose.theta.abs() <= PI, "headings are wrapped");
     a.reset(Pose2::new(5.0, 5.0, 0.0));

@@ -149,7 +149,7 @@ impl Lockstep {
         let out = self.controller.step(t);
         self.tracker.on_status(&out.status, t);
         self.last_status = Some(out.status);
-        if self.sim.on_twist(out.twist, t).is_err() {
+        if self.sim.on_twist(omni_controller::SOURCE, out.twist, t).is_err() {
             self.refused += 1;
         }
         let step = self.sim.step(t, self.dt_s);

@@ -7,6 +7,8 @@
 //! * [`drive`]: body twist -> four MegaPi duties (saturation, quantisation, dead zone, wiring),
 //!   the one mapping the motor bridge and the simulator both use.
 //! * [`robot`]: `robot.toml`, loaded and validated.
+//! * [`safety`] and [`intake`]: the command gate (sources by rank, deadman, e-stop) and the
+//!   decoder in front of it that the motor bridge and the simulator share.
 //! * [`config`]: TOML loading whose errors name the file, the key and the line (every config of
 //!   every node goes through it).
 
@@ -15,6 +17,7 @@ pub mod config;
 pub mod drive;
 pub mod fit;
 pub mod frames;
+pub mod intake;
 pub mod kinematics;
 pub mod robot;
 pub mod safety;
@@ -22,6 +25,7 @@ pub mod se2;
 
 pub use calibration::{DeadZoneMode, WheelCalibration};
 pub use drive::{DriveError, DriveModel, DriveOutput, MotorWiring};
+pub use intake::{Heard, Intake, StatusPacer};
 pub use kinematics::Geometry;
 pub use robot::{RobotConfig, Safety};
 pub use safety::{GateError, GateState, SafetyGate};

@@ -1,6 +1,8 @@
 //! `robot.toml`: the robot's geometry, wheel calibration, wiring and safety limits.
 
-use omni_protocol::Wheel;
+use std::collections::BTreeMap;
+
+use omni_protocol::{SourceName, Wheel};
 use serde::{Deserialize, Serialize};
 
 use crate::calibration::{DeadZoneMode, MEGAPI_MAX_DUTY, WheelCalibration};
@@ -20,6 +22,31 @@ pub struct RobotConfig {
     pub wheels: Wheels,
     #[serde(default)]
     pub safety: Safety,
+    /// The command sources and their ranks (`[sources.<name>]`); absent: [`default_sources`].
+    #[serde(default = "default_sources")]
+    pub sources: BTreeMap<String, SourceConfig>,
+}
+
+/// One command source (`cmd/twist/<name>`): the bridge obeys the highest `priority` whose last
+/// command is younger than its `timeout_s`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SourceConfig {
+    /// Higher wins; no two sources share one.
+    pub priority: u32,
+    /// Silent for this long, the source no longer counts, seconds; absent:
+    /// `safety.command_timeout_s` (the deadman).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timeout_s: Option<f64>,
+}
+
+/// The sources of a `robot.toml` without `[sources]`: a person at the keyboard (`teleop`,
+/// `omni drive`) above the course `controller`.
+pub fn default_sources() -> BTreeMap<String, SourceConfig> {
+    BTreeMap::from([
+        ("teleop".to_owned(), SourceConfig { priority: 100, timeout_s: None }),
+        ("controller".to_owned(), SourceConfig { priority: 10, timeout_s: None }),
+    ])
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -156,7 +183,28 @@ impl Validate for RobotConfig {
         }
         positive("safety.command_timeout_s", self.safety.command_timeout_s)?;
         positive("safety.max_speed_m_s", self.safety.max_speed_m_s)?;
-        positive("safety.max_wz_rad_s", self.safety.max_wz_rad_s)
+        positive("safety.max_wz_rad_s", self.safety.max_wz_rad_s)?;
+        if self.sources.is_empty() {
+            return Err(Invalid::new("sources", "names no command source: nothing could drive"));
+        }
+        let mut priorities = BTreeMap::new();
+        for (name, source) in &self.sources {
+            let key = format!("sources.{name}");
+            SourceName::new(name).map_err(|e| Invalid::new(&key, e.to_string()))?;
+            if let Some(other) = priorities.insert(source.priority, name) {
+                return Err(Invalid::new(
+                    format!("{key}.priority"),
+                    format!(
+                        "{} is also {other}'s: every source needs its own rank",
+                        source.priority
+                    ),
+                ));
+            }
+            if let Some(t) = source.timeout_s {
+                positive(&format!("{key}.timeout_s"), t)?;
+            }
+        }
+        Ok(())
     }
 }
 

@@ -1,33 +1,42 @@
 //! The safety gate between commands and the wheels: the core of the motor bridge, and the same
 //! code in the simulator that stands in for it, so both obey commands identically.
 //!
-//! It holds the newest command only, refuses non-finite and absurd twists (zeroing the wheels),
-//! stops everything when commands stop arriving (deadman), and latches an e-stop until an
-//! explicit release. Time is passed in (seconds on the caller's monotonic clock); no clock is
-//! read here.
+//! * **Sources, ranked.** Each command source (`teleop`, `controller`, `robot.toml`
+//!   `[sources]`) has a slot holding its newest command and when it came. The wheels do what the
+//!   highest-priority source whose command is younger than its timeout says; when it falls
+//!   silent, the next fresh one takes over. Never a mix.
+//! * **Refusals stop.** A non-finite or absurd twist (or one that did not decode) is that source
+//!   commanding zero.
+//! * **Deadman.** No source fresh: all wheels zero.
+//! * **E-stop.** Latches zero until an explicit release; a release leaves the wheels at zero
+//!   until a new command.
+//!
+//! Time is passed in (seconds on the caller's monotonic clock); no clock is read here.
+
+use std::collections::BTreeMap;
 
 use omni_protocol::{Twist2, Wheel};
 use thiserror::Error;
 
 use crate::drive::{DriveError, DriveModel, DriveOutput};
-use crate::robot::Safety;
+use crate::robot::{Safety, SourceConfig};
 
 /// Why the wheels are doing what they do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum GateState {
-    /// No command received since start (or since the last deadman stop).
+    /// No command received since start (or since a release).
     Idle,
-    /// Obeying the newest command.
+    /// Obeying a source's newest command.
     Driving,
-    /// The newest command is older than the command timeout: all wheels zero.
+    /// Every source fell silent (older than its timeout): all wheels zero.
     Deadman,
     /// E-stop latched: all wheels zero until released.
     EStopped,
-    /// The newest command was refused: all wheels zero until a good one arrives.
+    /// The obeyed source's newest command was refused: all wheels zero until a good one.
     Rejected,
 }
 
-/// A command the gate refused; the wheels were zeroed.
+/// A command the gate refused.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum GateError {
     #[error(transparent)]
@@ -40,6 +49,31 @@ pub enum GateError {
     EStopped(String),
     #[error("raw wheel duties are refused: start the bridge with --allow-calibration")]
     CalibrationNotAllowed,
+    #[error("command source {name:?} is not in robot.toml's [sources] ({known})")]
+    UnknownSource { name: String, known: String },
+    #[error("undecodable command from {name:?}: {detail}")]
+    Undecodable { name: String, detail: String },
+}
+
+/// The source raw wheel duties (calibration) count as: above every configured one.
+pub const CALIBRATION_SOURCE: &str = "calibration";
+
+#[derive(Debug, Clone)]
+struct Slot {
+    name: String,
+    priority: u32,
+    timeout_s: f64,
+    /// When the newest command came; `None`: none since start or the last release.
+    last_s: Option<f64>,
+    /// What it commands (zero when its newest command was refused).
+    out: DriveOutput,
+    refused: bool,
+}
+
+impl Slot {
+    fn fresh_at(&self, now_s: f64) -> bool {
+        self.last_s.is_some_and(|t| now_s - t <= self.timeout_s)
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -48,27 +82,65 @@ pub struct SafetyGate {
     safety: Safety,
     allow_calibration: bool,
     estop: Option<String>,
-    last_command_s: Option<f64>,
+    /// Highest priority first.
+    slots: Vec<Slot>,
+    /// The slot obeyed at the last [`SafetyGate::output`].
+    obeyed: Option<usize>,
     current: DriveOutput,
     state: GateState,
+    refused: u64,
+    last_refusal: Option<String>,
 }
 
 impl SafetyGate {
-    pub fn new(model: DriveModel, safety: Safety) -> Self {
+    /// A gate for `sources` (`robot.toml` `[sources]`).
+    pub fn new(
+        model: DriveModel,
+        safety: Safety,
+        sources: &BTreeMap<String, SourceConfig>,
+    ) -> Self {
+        let mut slots: Vec<Slot> = sources
+            .iter()
+            .map(|(name, s)| Slot {
+                name: name.clone(),
+                priority: s.priority,
+                timeout_s: s.timeout_s.unwrap_or(safety.command_timeout_s),
+                last_s: None,
+                out: DriveOutput::STOP,
+                refused: false,
+            })
+            .collect();
+        slots.sort_by(|a, b| b.priority.cmp(&a.priority));
         Self {
             model,
             safety,
             allow_calibration: false,
             estop: None,
-            last_command_s: None,
+            slots,
+            obeyed: None,
             current: DriveOutput::STOP,
             state: GateState::Idle,
+            refused: 0,
+            last_refusal: None,
         }
     }
 
-    /// Accept `cmd/wheel_duty` (calibration sweeps).
+    /// Accept `cmd/wheel_duty` (calibration sweeps), as the highest-ranked source.
     pub fn allow_calibration(mut self, allow: bool) -> Self {
         self.allow_calibration = allow;
+        if allow && !self.slots.iter().any(|s| s.name == CALIBRATION_SOURCE) {
+            self.slots.insert(
+                0,
+                Slot {
+                    name: CALIBRATION_SOURCE.to_owned(),
+                    priority: u32::MAX,
+                    timeout_s: self.safety.command_timeout_s,
+                    last_s: None,
+                    out: DriveOutput::STOP,
+                    refused: false,
+                },
+            );
+        }
         self
     }
 
@@ -80,70 +152,140 @@ impl SafetyGate {
         self.state
     }
 
-    /// A new body twist, received at `now_s`.
-    pub fn on_twist(&mut self, twist: Twist2, now_s: f64) -> Result<(), GateError> {
-        self.check_estop()?;
+    /// A body twist from `source`, received at `now_s`. Refused (absurd, non-finite): that
+    /// source commands zero.
+    pub fn on_twist(&mut self, source: &str, twist: Twist2, now_s: f64) -> Result<(), GateError> {
+        let slot = self.slot(source)?;
         let out = self.check_twist(twist).and_then(|()| Ok(self.model.drive(twist)?));
-        self.accept(out, now_s)
+        self.accept(slot, out, now_s)
+    }
+
+    /// A sample on `source`'s key that did not decode: that source commands zero.
+    pub fn on_undecodable(&mut self, source: &str, detail: &str, now_s: f64) -> GateError {
+        let err = GateError::Undecodable { name: source.to_owned(), detail: detail.to_owned() };
+        match self.slot(source) {
+            Ok(slot) => self.accept(slot, Err(err), now_s).unwrap_err(),
+            Err(unknown) => unknown,
+        }
     }
 
     /// A raw duty for one wheel, the others stopped (calibration only).
     pub fn on_wheel_duty(&mut self, wheel: Wheel, duty: i16, now_s: f64) -> Result<(), GateError> {
-        self.check_estop()?;
-        let out = if self.allow_calibration {
-            Ok(self.model.single_wheel(wheel, duty))
-        } else {
-            Err(GateError::CalibrationNotAllowed)
-        };
-        self.accept(out, now_s)
+        if !self.allow_calibration {
+            return Err(self.refuse(GateError::CalibrationNotAllowed));
+        }
+        let slot = self.slot(CALIBRATION_SOURCE)?;
+        let out = Ok(self.model.single_wheel(wheel, duty));
+        self.accept(slot, out, now_s)
     }
 
-    /// Engage (latches, zeroes at once) or release (the wheels stay at zero until the next
-    /// command).
-    pub fn on_estop(&mut self, engaged: bool, reason: &str) {
-        if engaged {
-            self.estop = Some(reason.to_owned());
-            self.stop(GateState::EStopped);
-        } else if self.estop.take().is_some() {
-            self.last_command_s = None;
-            self.stop(GateState::Idle);
+    /// Engages the e-stop (latches, zeroes at once). Whether it was not latched before.
+    pub fn engage(&mut self, reason: &str) -> bool {
+        let first = self.estop.is_none();
+        self.estop = Some(reason.to_owned());
+        self.stop(GateState::EStopped);
+        first
+    }
+
+    /// Releases the e-stop: the wheels stay at zero until a new command (every source's old
+    /// command is forgotten). Whether it was latched.
+    pub fn release(&mut self) -> bool {
+        if self.estop.take().is_none() {
+            return false;
         }
+        for slot in &mut self.slots {
+            slot.last_s = None;
+        }
+        self.obeyed = None;
+        self.stop(GateState::Idle);
+        true
+    }
+
+    /// Why the e-stop is latched.
+    pub fn estop(&self) -> Option<&str> {
+        self.estop.as_deref()
     }
 
     pub fn estop_engaged(&self) -> bool {
         self.estop.is_some()
     }
 
-    /// What the wheels must do at `now_s`: the newest command, or zero once it is older than
-    /// the command timeout.
+    /// What the wheels must do at `now_s`: the highest fresh source's command, or zero.
     pub fn output(&mut self, now_s: f64) -> DriveOutput {
-        if self.state == GateState::Driving
-            && let Some(t) = self.last_command_s
-            && now_s - t > self.safety.command_timeout_s
-        {
-            self.stop(GateState::Deadman);
+        if self.estop.is_some() {
+            return self.current;
+        }
+        let obeyed = self.arbitrate(now_s);
+        if obeyed != self.obeyed || obeyed.is_none() {
+            self.obeyed = obeyed;
+            match obeyed {
+                Some(i) => self.follow(i),
+                None if matches!(self.state, GateState::Driving | GateState::Rejected) => {
+                    self.stop(GateState::Deadman)
+                }
+                None => {}
+            }
         }
         self.current
     }
 
+    /// The source obeyed at the last [`SafetyGate::output`].
+    pub fn obeyed_source(&self) -> Option<&str> {
+        self.obeyed.map(|i| self.slots[i].name.as_str())
+    }
+
     /// Whether [`SafetyGate::output`] at `now_s` would be all zero, without changing anything.
     pub fn stopped_at(&self, now_s: f64) -> bool {
-        self.current.duty == [0; 4] || self.deadline_s().is_some_and(|d| now_s > d)
+        self.estop.is_some()
+            || self.arbitrate(now_s).is_none_or(|i| self.slots[i].out.duty == [0; 4])
     }
 
-    /// When the deadman will fire if no command arrives, for a shell that sleeps until then.
+    /// When the obeyed source's command runs out (the deadman, or control passing to the next
+    /// source), for a shell that sleeps until then.
     pub fn deadline_s(&self) -> Option<f64> {
-        match self.state {
-            GateState::Driving => self.last_command_s.map(|t| t + self.safety.command_timeout_s),
-            _ => None,
+        if self.estop.is_some() {
+            return None;
+        }
+        let slot = &self.slots[self.obeyed?];
+        slot.last_s.map(|t| t + slot.timeout_s)
+    }
+
+    /// Commands refused since the start.
+    pub fn refused(&self) -> u64 {
+        self.refused
+    }
+
+    /// Why the last command was refused.
+    pub fn last_refusal(&self) -> Option<&str> {
+        self.last_refusal.as_deref()
+    }
+
+    /// The configured source names, highest rank first.
+    pub fn sources(&self) -> impl Iterator<Item = &str> {
+        self.slots.iter().map(|s| s.name.as_str())
+    }
+
+    fn arbitrate(&self, now_s: f64) -> Option<usize> {
+        self.slots.iter().position(|s| s.fresh_at(now_s))
+    }
+
+    fn slot(&mut self, source: &str) -> Result<usize, GateError> {
+        if let Some(reason) = &self.estop {
+            return Err(self.refuse(GateError::EStopped(reason.clone())));
+        }
+        match self.slots.iter().position(|s| s.name == source) {
+            Some(i) => Ok(i),
+            None => {
+                let known = self.sources().collect::<Vec<_>>().join(", ");
+                Err(self.refuse(GateError::UnknownSource { name: source.to_owned(), known }))
+            }
         }
     }
 
-    fn check_estop(&mut self) -> Result<(), GateError> {
-        match &self.estop {
-            Some(reason) => Err(GateError::EStopped(reason.clone())),
-            None => Ok(()),
-        }
+    fn refuse(&mut self, e: GateError) -> GateError {
+        self.refused += 1;
+        self.last_refusal = Some(e.to_string());
+        e
     }
 
     fn check_twist(&self, t: Twist2) -> Result<(), GateError> {
@@ -162,19 +304,36 @@ impl SafetyGate {
         Ok(())
     }
 
-    fn accept(&mut self, out: Result<DriveOutput, GateError>, now_s: f64) -> Result<(), GateError> {
-        match out {
+    fn accept(
+        &mut self,
+        i: usize,
+        out: Result<DriveOutput, GateError>,
+        now_s: f64,
+    ) -> Result<(), GateError> {
+        let slot = &mut self.slots[i];
+        slot.last_s = Some(now_s);
+        let result = match out {
             Ok(out) => {
-                self.current = out;
-                self.last_command_s = Some(now_s);
-                self.state = GateState::Driving;
+                (slot.out, slot.refused) = (out, false);
                 Ok(())
             }
             Err(e) => {
-                self.stop(GateState::Rejected);
-                Err(e)
+                (slot.out, slot.refused) = (DriveOutput::STOP, true);
+                Err(self.refuse(e))
             }
+        };
+        // A new command from the obeyed source (or one above it) takes effect at once.
+        self.obeyed = self.arbitrate(now_s);
+        if let Some(o) = self.obeyed {
+            self.follow(o);
         }
+        result
+    }
+
+    fn follow(&mut self, i: usize) {
+        let slot = &self.slots[i];
+        self.current = slot.out;
+        self.state = if slot.refused { GateState::Rejected } else { GateState::Driving };
     }
 
     fn stop(&mut self, state: GateState) {
@@ -184,73 +343,4 @@ impl SafetyGate {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::robot::RobotConfig;
-
-    fn gate() -> SafetyGate {
-        let robot = RobotConfig::seed();
-        SafetyGate::new(robot.drive_model(), robot.safety)
-    }
-
-    #[test]
-    fn deadman_zeroes_after_the_timeout() {
-        let mut g = gate();
-        assert_eq!(g.output(0.0), DriveOutput::STOP);
-        g.on_twist(Twist2::new(0.2, 0.0, 0.0), 1.0).unwrap();
-        assert_ne!(g.output(1.29).duty, [0; 4]);
-        assert_eq!(g.deadline_s(), Some(1.3));
-        assert!(!g.stopped_at(1.29) && g.stopped_at(1.31));
-        assert_eq!(g.output(1.31), DriveOutput::STOP);
-        assert_eq!(g.state(), GateState::Deadman);
-        g.on_twist(Twist2::new(0.2, 0.0, 0.0), 2.0).unwrap();
-        assert_eq!(g.state(), GateState::Driving);
-    }
-
-    #[test]
-    fn estop_latches_until_released() {
-        let mut g = gate();
-        g.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.0).unwrap();
-        g.on_estop(true, "test");
-        assert_eq!(g.output(0.01), DriveOutput::STOP);
-        assert!(matches!(
-            g.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.02),
-            Err(GateError::EStopped(_))
-        ));
-        assert_eq!(g.output(0.03), DriveOutput::STOP);
-        g.on_estop(false, "");
-        assert_eq!(g.output(0.04), DriveOutput::STOP);
-        g.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.05).unwrap();
-        assert_ne!(g.output(0.06).duty, [0; 4]);
-    }
-
-    #[test]
-    fn bad_twists_zero_the_wheels() {
-        let mut g = gate();
-        g.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.0).unwrap();
-        for bad in [
-            Twist2::new(f64::NAN, 0.0, 0.0),
-            Twist2::new(0.0, f64::INFINITY, 0.0),
-            Twist2::new(3.0, 0.0, 0.0),
-            Twist2::new(0.0, 0.0, -50.0),
-        ] {
-            g.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.0).unwrap();
-            assert!(g.on_twist(bad, 0.1).is_err(), "{bad:?}");
-            assert_eq!(g.output(0.1), DriveOutput::STOP);
-            assert_eq!(g.state(), GateState::Rejected);
-        }
-    }
-
-    #[test]
-    fn raw_duties_need_calibration_mode() {
-        let mut g = gate();
-        assert_eq!(
-            g.on_wheel_duty(Wheel::FrontLeft, 80, 0.0),
-            Err(GateError::CalibrationNotAllowed)
-        );
-        let mut g = gate().allow_calibration(true);
-        g.on_wheel_duty(Wheel::FrontLeft, 80, 0.0).unwrap();
-        assert_eq!(g.output(0.1).duty, [80, 0, 0, 0]);
-        assert_eq!(g.output(0.5).duty, [0; 4], "the deadman covers raw duties too");
-    }
-}
+mod tests;

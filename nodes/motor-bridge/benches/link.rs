@@ -260,7 +260,9 @@ fn parent() -> anyhow::Result<()> {
     );
     anyhow::ensure!(emu_a.wait_for(Duration::from_secs(30), |r| r.len() >= 4).0, "no bridge");
     rt.block_on(node.wait_for(&["motor-bridge"], Duration::from_secs(30)))?;
-    let twists: Arc<Publisher<TwistCmd>> = Arc::new(rt.block_on(node.publisher::<TwistCmd>())?);
+    let twists: Arc<Publisher<TwistCmd>> = Arc::new(rt.block_on(
+        node.source_publisher::<TwistCmd>(&omni_protocol::SourceName::new("teleop").unwrap()),
+    )?);
     let pings = rt
         .block_on(node.session().declare_publisher(ping_key(&robot)).express(true).into_future())
         .map_err(|e| anyhow::anyhow!("{e}"))?;

@@ -10,8 +10,11 @@ pub struct BridgeConfig {
     pub baud: u32,
     /// Repeat the current duties this often even if unchanged, seconds; `None`: never.
     pub keepalive_s: Option<f64>,
-    /// Publish the wheel state at least this often when nothing is written, seconds.
+    /// Publish the wheel state this often while the wheels turn, seconds (default 50 Hz, the
+    /// simulator's rate). The loop (pose, controller, twist) runs at this rate.
     pub state_period_s: f64,
+    /// ... and this often while parked (the wheels told zero), seconds.
+    pub idle_state_period_s: f64,
     /// After opening the port, hold the motors at zero this long (the board may reset), seconds.
     pub settle_s: f64,
     /// Write an update only when at most this much is still queued ahead of it, seconds of link
@@ -32,7 +35,8 @@ impl Default for BridgeConfig {
         Self {
             baud,
             keepalive_s: Some(0.1),
-            state_period_s: 0.05,
+            state_period_s: 0.02,
+            idle_state_period_s: 0.2,
             settle_s: 1.0,
             max_queued_s: 0.5 * wire::link_time_s(wire::UPDATE_LEN, baud),
             reopen_initial_s: 0.1,

@@ -2,8 +2,9 @@
 //! and the time (seconds on its own monotonic clock), and asks it what to do now and when to
 //! ask again.
 //!
-//! It wraps the [`SafetyGate`] (newest twist, deadman, e-stop latch, sanity bound, raw duties
-//! for calibration) and adds what only the bridge needs:
+//! It wraps the [`Intake`] (decoding, sources by rank, deadman, e-stop latch, sanity bound, raw
+//! duties for calibration: the same code as the simulator's) and adds what only the bridge
+//! needs:
 //! * **Newest only.** Commands replace each other; what is written is the newest when the link
 //!   can take it, never a backlog.
 //! * **Pacing.** The link carries 11,520 bytes/s at 115200 baud, 3.1 ms per four-motor update.
@@ -16,11 +17,16 @@
 //! * **Keepalive.** The current duties are repeated every [`BridgeConfig::keepalive_s`].
 //! * **The link.** On (re)open: zero at once, settle (the board may reset), zero again, ask the
 //!   firmware version, then serve. On a fault: retry with backoff, never give up.
-//! * **State.** A [`WheelReport`] for every update written and at a fixed rate otherwise.
+//! * **State.** A [`WheelReport`] at a fixed rate ([`BridgeConfig::state_period_s`], slower while
+//!   parked), and at once when the gate's state changes (e-stop, deadman). Its cumulative wheel
+//!   angles integrate every update written, so a rate slower than the writes loses nothing.
+//! * **Status.** A `state/bridge` [`BridgeStatus`] at 2 Hz and at once on any change.
 
-use omni_mecanum::{DriveModel, DriveOutput, GateError, GateState, SafetyGate};
+use omni_mecanum::{
+    DriveModel, DriveOutput, GateError, GateState, Heard, Intake, SafetyGate, StatusPacer,
+};
 use omni_megapi::wire;
-use omni_protocol::{Twist2, Wheel};
+use omni_protocol::{BridgeStatus, LinkStatus, Twist2, Wheel};
 
 pub use crate::config::{BridgeConfig, LinkPacer};
 
@@ -31,13 +37,38 @@ pub struct WheelReport {
     pub duty: [i16; 4],
     /// The wheel speeds those duties mean under the calibration, rad/s.
     pub omega: [f64; 4],
+    /// Cumulative wheel angles since the bridge started, rad: every update written counts.
+    pub angle_rad: [f64; 4],
 }
 
 impl WheelReport {
-    pub const STOP: WheelReport = WheelReport { duty: [0; 4], omega: [0.0; 4] };
+    pub const STOP: WheelReport =
+        WheelReport { duty: [0; 4], omega: [0.0; 4], angle_rad: [0.0; 4] };
 
     fn of(out: &DriveOutput) -> Self {
-        Self { duty: out.duty, omega: out.omega }
+        Self { duty: out.duty, omega: out.omega, angle_rad: [0.0; 4] }
+    }
+}
+
+/// Cumulative wheel angles: the omegas in force integrated over time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Odometer {
+    angle_rad: [f64; 4],
+    at_s: f64,
+    omega: [f64; 4],
+}
+
+impl Odometer {
+    fn at(&self, now_s: f64) -> [f64; 4] {
+        let dt = (now_s - self.at_s).max(0.0);
+        std::array::from_fn(|i| self.angle_rad[i] + self.omega[i] * dt)
+    }
+
+    /// From `now_s` on the wheels turn at `omega`.
+    fn hold(&mut self, now_s: f64, omega: [f64; 4]) {
+        self.angle_rad = self.at(now_s);
+        self.at_s = self.at_s.max(now_s);
+        self.omega = omega;
     }
 }
 
@@ -115,6 +146,8 @@ pub struct Step {
     pub write: Option<Update>,
     /// Publish this wheel state (after the write, if there is one).
     pub publish: Option<WheelReport>,
+    /// Publish this `state/bridge` status.
+    pub status: Option<BridgeStatus>,
 }
 
 /// The link as the core sees it.
@@ -134,10 +167,13 @@ const PACING_SLACK_S: f64 = 1e-9;
 /// Wakes a little after a deadline, so a deadline that compares with `>` has passed.
 const DEADLINE_SLACK_S: f64 = 1e-6;
 
+/// The name the bridge reports in `state/bridge`.
+pub const NODE: &str = "motor-bridge";
+
 /// The motor bridge's core.
 #[derive(Debug, Clone)]
 pub struct BridgeCore {
-    gate: SafetyGate,
+    intake: Intake,
     config: BridgeConfig,
     link: LinkState,
     pacer: LinkPacer,
@@ -154,13 +190,23 @@ pub struct BridgeCore {
     last_write_s: f64,
     last_publish_s: f64,
     version_idx: u8,
+    odometer: Odometer,
+    /// The gate's state at the last wheel state published.
+    published_state: GateState,
+    status: StatusPacer,
+    link_error: Option<String>,
+    firmware: Option<String>,
+    /// Updates written since the last status, and when that was.
+    writes_since_status: u64,
+    status_window_start_s: f64,
+    closed: bool,
 }
 
 impl BridgeCore {
     /// A bridge whose port is not open yet: the first [`Step`] asks to open it.
     pub fn new(gate: SafetyGate, config: BridgeConfig, now_s: f64) -> Self {
         Self {
-            gate,
+            intake: Intake::new(gate),
             config,
             link: LinkState::Down { retry_at_s: now_s, backoff_s: config.reopen_initial_s },
             pacer: LinkPacer::new(config.baud),
@@ -173,6 +219,14 @@ impl BridgeCore {
             last_write_s: f64::NEG_INFINITY,
             last_publish_s: f64::NEG_INFINITY,
             version_idx: 0,
+            odometer: Odometer { angle_rad: [0.0; 4], at_s: now_s, omega: [0.0; 4] },
+            published_state: GateState::Idle,
+            status: StatusPacer::new(StatusPacer::PERIOD_S),
+            link_error: None,
+            firmware: None,
+            writes_since_status: 0,
+            status_window_start_s: now_s,
+            closed: false,
         }
     }
 
@@ -181,7 +235,11 @@ impl BridgeCore {
     }
 
     pub fn model(&self) -> &DriveModel {
-        self.gate.model()
+        self.intake.gate().model()
+    }
+
+    pub fn gate(&self) -> &SafetyGate {
+        self.intake.gate()
     }
 
     pub fn link(&self) -> LinkState {
@@ -189,45 +247,61 @@ impl BridgeCore {
     }
 
     pub fn gate_state(&self) -> GateState {
-        self.gate.state()
+        self.intake.gate().state()
     }
 
     pub fn estop_engaged(&self) -> bool {
-        self.gate.estop_engaged()
+        self.intake.gate().estop_engaged()
     }
 
-    /// A body twist from `cmd/twist`. A refused twist zeroes the wheels; the error says why.
-    pub fn on_twist(&mut self, twist: Twist2, now_s: f64) -> Result<(), GateError> {
-        let result = self.gate.on_twist(twist, now_s);
+    /// A raw sample from `omni/<robot>/cmd/**` (`topic`: the key after `omni/<robot>/`): the
+    /// one intake the simulator shares.
+    pub fn on_sample(&mut self, topic: &str, encoding: &str, payload: &[u8], now_s: f64) -> Heard {
+        let heard = self.intake.on_sample(topic, encoding, payload, now_s);
+        self.fresh = true;
+        heard
+    }
+
+    /// A body twist from `source` (what [`BridgeCore::on_sample`] does with a decoded one).
+    pub fn on_twist(&mut self, source: &str, twist: Twist2, now_s: f64) -> Result<(), GateError> {
+        let result = self.intake.gate_mut().on_twist(source, twist, now_s);
         self.fresh = true;
         result
-    }
-
-    /// A command that could not even be decoded: treated like a refused twist (the wheels
-    /// stop), since whoever sent it meant to command them.
-    pub fn on_bad_command(&mut self, now_s: f64) {
-        if !self.gate.estop_engaged() {
-            // A non-finite twist is the gate's way in to "refused": it stops the wheels.
-            let _ = self.gate.on_twist(Twist2::new(f64::NAN, 0.0, 0.0), now_s);
-            self.fresh = true;
-        }
     }
 
     /// A raw duty for one wheel (calibration; refused unless the gate allows it).
     pub fn on_wheel_duty(&mut self, wheel: Wheel, duty: i16, now_s: f64) -> Result<(), GateError> {
-        let result = self.gate.on_wheel_duty(wheel, duty, now_s);
+        let result = self.intake.gate_mut().on_wheel_duty(wheel, duty, now_s);
         self.fresh = true;
         result
     }
 
-    /// `cmd/estop`: engage zeroes at once and latches; release leaves the wheels at zero.
-    pub fn on_estop(&mut self, engaged: bool, reason: &str) {
-        self.gate.on_estop(engaged, reason);
+    /// Engages the e-stop (zeroes at once, latches); whether it was not latched before.
+    pub fn engage(&mut self, reason: &str) -> bool {
         self.fresh = true;
+        self.intake.gate_mut().engage(reason)
+    }
+
+    /// Releases the e-stop (the wheels stay at zero until the next command); whether it was
+    /// latched.
+    pub fn release(&mut self) -> bool {
+        self.fresh = true;
+        self.intake.gate_mut().release()
+    }
+
+    /// The board said its firmware version.
+    pub fn on_firmware(&mut self, version: &str) {
+        self.firmware = Some(version.to_owned());
+    }
+
+    /// The bridge stops serving: the next status says the link is closed.
+    pub fn on_close(&mut self) {
+        self.closed = true;
     }
 
     /// The port opened at `now_s`.
     pub fn on_link_up(&mut self, now_s: f64) {
+        self.link_error = None;
         self.link = LinkState::Settling { until_s: now_s + self.config.settle_s };
         self.pacer.reset();
         self.written = None;
@@ -235,8 +309,10 @@ impl BridgeCore {
         self.version_pending = false;
     }
 
-    /// Opening failed: try again later, each time waiting twice as long (up to a limit).
-    pub fn on_open_failed(&mut self, now_s: f64) {
+    /// Opening failed (`error` says why): try again later, each time waiting twice as long
+    /// (up to a limit).
+    pub fn on_open_failed(&mut self, now_s: f64, error: &str) {
+        self.link_error = Some(format!("cannot open: {error}"));
         let backoff_s = match self.link {
             LinkState::Down { backoff_s, .. } => backoff_s,
             _ => self.config.reopen_initial_s,
@@ -249,7 +325,8 @@ impl BridgeCore {
 
     /// A write or read failed (the port went away): retry soon. Returns the state to publish:
     /// what the wheels were last told, which a board without a watchdog keeps doing.
-    pub fn on_link_down(&mut self, now_s: f64) -> WheelReport {
+    pub fn on_link_down(&mut self, now_s: f64, why: &str) -> WheelReport {
+        self.link_error = Some(why.to_owned());
         if !matches!(self.link, LinkState::Down { .. }) {
             self.link = LinkState::Down {
                 retry_at_s: now_s + self.config.reopen_initial_s,
@@ -261,13 +338,48 @@ impl BridgeCore {
         }
         self.pacer.reset();
         self.last_publish_s = now_s;
-        self.last_known
+        WheelReport { angle_rad: self.odometer.at(now_s), ..self.last_known }
     }
 
     /// What the wheels are being told now (the last update written; while the link is down,
     /// the last one before it went down).
     pub fn report(&self) -> WheelReport {
         self.written.as_ref().map(WheelReport::of).unwrap_or(self.last_known)
+    }
+
+    /// [`BridgeCore::report`] with the wheel angles at `now_s`.
+    pub fn report_at(&self, now_s: f64) -> WheelReport {
+        WheelReport { angle_rad: self.odometer.at(now_s), ..self.report() }
+    }
+
+    /// Parked: the wheels told zero and nothing else wanted.
+    fn parked(&self) -> bool {
+        self.report().duty == [0; 4] && self.target.duty == [0; 4]
+    }
+
+    fn state_period_s(&self) -> f64 {
+        if self.parked() { self.config.idle_state_period_s } else { self.config.state_period_s }
+    }
+
+    /// The `state/bridge` status now.
+    pub fn status(&self, now_s: f64) -> BridgeStatus {
+        let link = match self.link {
+            _ if self.closed => LinkStatus::Closed,
+            LinkState::Down { .. } => LinkStatus::Retrying,
+            LinkState::Settling { .. } | LinkState::Up => LinkStatus::Open,
+        };
+        let window_s = now_s - self.status_window_start_s;
+        BridgeStatus {
+            link_error: if link == LinkStatus::Open { None } else { self.link_error.clone() },
+            firmware: self.firmware.clone(),
+            updates_per_s: if window_s > 0.0 {
+                self.writes_since_status as f64 / window_s
+            } else {
+                0.0
+            },
+            ..self.intake.status(NODE, link)
+        }
+        .bounded()
     }
 
     /// What to do at `now_s`. `kernel_queued_bytes`: what the port reports still waiting to be
@@ -278,7 +390,7 @@ impl BridgeCore {
             self.pacer.observe_queue(now_s, bytes);
         }
         // The gate's deadman runs whatever the link does.
-        let target = self.gate.output(now_s);
+        let target = self.intake.gate_mut().output(now_s);
         self.target = target;
         match self.link {
             LinkState::Down { retry_at_s, .. } => {
@@ -296,13 +408,24 @@ impl BridgeCore {
             }
             LinkState::Up => step.write = self.write_if_ready(now_s, target),
         }
-        if let Some(update) = &step.write {
-            step.publish = Some(update.report);
-        } else if now_s >= self.last_publish_s + self.config.state_period_s {
-            step.publish = Some(self.report());
-        }
-        if step.publish.is_some() {
+        // At a fixed rate, and at once when the gate's state changes (e-stop, deadman) or the
+        // wheels start from parked.
+        let state = self.gate_state();
+        let started = step.write.as_ref().is_some_and(|u| u.report.duty != [0; 4])
+            && now_s - self.last_publish_s > self.config.state_period_s;
+        if state != self.published_state
+            || started
+            || now_s >= self.last_publish_s + self.state_period_s()
+        {
+            step.publish = Some(self.report_at(now_s));
             self.last_publish_s = now_s;
+            self.published_state = state;
+        }
+        let status = self.status(now_s);
+        if self.status.due(&status, now_s) {
+            step.status = Some(status);
+            self.writes_since_status = 0;
+            self.status_window_start_s = now_s;
         }
         step
     }
@@ -323,8 +446,8 @@ impl BridgeCore {
 
     /// When to call [`BridgeCore::step`] next if nothing arrives before, seconds.
     pub fn next_wake_s(&self, now_s: f64) -> f64 {
-        let mut wake = self.last_publish_s + self.config.state_period_s;
-        if let Some(deadline) = self.gate.deadline_s() {
+        let mut wake = (self.last_publish_s + self.state_period_s()).min(self.status.next_due_s());
+        if let Some(deadline) = self.intake.gate().deadline_s() {
             wake = wake.min(deadline + DEADLINE_SLACK_S);
         }
         match self.link {
@@ -372,7 +495,7 @@ impl BridgeCore {
             return None;
         }
         let out = if reason == WriteReason::ZeroOnOpen { DriveOutput::STOP } else { target };
-        let commands = self.gate.model().motor_commands(out.duty);
+        let commands = self.model().motor_commands(out.duty);
         let mut bytes = Frames::update(&commands);
         if self.version_pending {
             bytes.push(&wire::version_request(self.version_idx));
@@ -382,12 +505,15 @@ impl BridgeCore {
         self.pacer.on_write(now_s, bytes.len());
         self.last_write_s = now_s;
         self.written = Some(out);
+        self.odometer.hold(now_s, out.omega);
+        self.writes_since_status += 1;
         if reason == WriteReason::ZeroOnOpen {
             self.zero_pending = false;
         } else {
             self.fresh = false;
         }
-        Some(Update { bytes, commands, report: WheelReport::of(&out), reason })
+        let report = WheelReport { angle_rad: self.odometer.at(now_s), ..WheelReport::of(&out) };
+        Some(Update { bytes, commands, report, reason })
     }
 }
 

@@ -22,9 +22,9 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use omni_mecanum::GateError;
+use omni_mecanum::{GateError, Heard};
 use omni_megapi::wire;
-use omni_protocol::{Twist2, Wheel};
+use omni_protocol::{BridgeStatus, Twist2, Wheel};
 use omni_runtime::{Clock, RateLimit};
 use serialport::{SerialPort, TTYPort};
 use tracing::{info, warn};
@@ -34,7 +34,16 @@ use crate::core::{BridgeCore, LinkState, WheelReport};
 pub use zeros::install_panic_hook;
 
 /// Called with every wheel state to publish (from the bridge's threads: keep it short).
-pub type Publish = Box<dyn Fn(WheelReport) + Send + Sync>;
+pub type Publish = Box<dyn Fn(Report) + Send + Sync>;
+
+/// What the bridge publishes.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Report {
+    /// `state/wheels`.
+    Wheels(WheelReport),
+    /// `state/bridge`.
+    Status(BridgeStatus),
+}
 
 /// Reads give up after this long so the reader notices a replaced port; writes wait at most
 /// this long for room (the pacing means there always is, on a healthy link).
@@ -149,31 +158,40 @@ impl SerialBridge {
     }
 
     /// A twist received at `received`. Written at once if the link can take it.
-    pub fn twist(&self, twist: Twist2, received: Instant) -> Result<(), GateError> {
-        self.input(|core, t| core.on_twist(twist, t), received).unwrap_or(Ok(()))
+    /// A raw sample from `cmd/**` (see [`BridgeCore::on_sample`]); `None` once shut down.
+    pub fn sample(
+        &self,
+        topic: &str,
+        encoding: &str,
+        payload: &[u8],
+        received: Instant,
+    ) -> Option<Heard> {
+        self.input(|core, t| core.on_sample(topic, encoding, payload, t), received)
     }
 
-    /// A `cmd/twist` sample that did not decode: the wheels stop.
-    pub fn bad_command(&self, received: Instant) {
-        self.input(|core, t| core.on_bad_command(t), received);
+    /// A decoded twist from `source` (benchmarks and tests; the node uses
+    /// [`SerialBridge::sample`]).
+    pub fn twist(&self, source: &str, twist: Twist2, received: Instant) -> Result<(), GateError> {
+        self.input(|core, t| core.on_twist(source, twist, t), received).unwrap_or(Ok(()))
     }
 
-    /// A raw duty for one wheel (refused unless calibration was allowed).
     pub fn wheel_duty(&self, wheel: Wheel, duty: i16, received: Instant) -> Result<(), GateError> {
         self.input(|core, t| core.on_wheel_duty(wheel, duty, t), received).unwrap_or(Ok(()))
     }
 
-    /// Engage or release the e-stop; whether that changed anything (repeats do not).
-    pub fn estop(&self, engaged: bool, reason: &str, received: Instant) -> bool {
-        self.input(
-            |core, _| {
-                let was = core.estop_engaged();
-                core.on_estop(engaged, reason);
-                was != engaged
-            },
-            received,
-        )
-        .unwrap_or(false)
+    /// Engages the e-stop; whether it was not latched before.
+    pub fn engage(&self, reason: &str, received: Instant) -> bool {
+        self.input(|core, _| core.engage(reason), received).unwrap_or(false)
+    }
+
+    /// Releases the e-stop; whether it was latched.
+    pub fn release(&self, received: Instant) -> bool {
+        self.input(|core, _| core.release(), received).unwrap_or(false)
+    }
+
+    /// Whether the e-stop is latched.
+    pub fn estop(&self) -> Option<String> {
+        self.shared.lock().core.gate().estop().map(str::to_owned)
     }
 
     fn input<R>(&self, f: impl FnOnce(&mut BridgeCore, f64) -> R, received: Instant) -> Option<R> {
@@ -222,7 +240,12 @@ impl SerialBridge {
                     }
                     zeros::forget_panic_port();
                 }
-                (self.shared.publish)(WheelReport::STOP);
+                let now_s = self.shared.clock.now_s();
+                let report =
+                    WheelReport { duty: [0; 4], omega: [0.0; 4], ..inner.core.report_at(now_s) };
+                (self.shared.publish)(Report::Wheels(report));
+                inner.core.on_close();
+                (self.shared.publish)(Report::Status(inner.core.status(now_s)));
             }
         }
         self.shared.wake.notify_all();
@@ -294,7 +317,9 @@ fn service(shared: &Arc<Shared>, inner: &mut Inner) {
                         .stats
                         .bytes_written
                         .fetch_add(update.bytes.len() as u64, Ordering::Relaxed);
-                    (shared.publish)(update.report);
+                    if let Some(report) = step.publish {
+                        (shared.publish)(Report::Wheels(report));
+                    }
                 }
                 Err(e) => {
                     port::link_lost(shared, inner, &format!("write failed: {e}"));
@@ -302,7 +327,10 @@ fn service(shared: &Arc<Shared>, inner: &mut Inner) {
                 }
             }
         } else if let Some(report) = step.publish {
-            (shared.publish)(report);
+            (shared.publish)(Report::Wheels(report));
+        }
+        if let Some(status) = step.status {
+            (shared.publish)(Report::Status(status));
         }
         return;
     }

@@ -1,11 +1,9 @@
-//! The bridge's Zenoh shell: `cmd/twist`, `cmd/estop` and `cmd/wheel_duty` in, `state/wheels`
-//! out, the [`SerialBridge`] in between.
+//! The bridge's Zenoh shell: `cmd/**` in, `state/wheels` and `state/bridge` out, the
+//! [`SerialBridge`] in between.
 //!
-//! Commands are taken in Zenoh's own callbacks (the runtime's decoding subscriptions, no
-//! queue) and go straight to the bridge, which writes at once when the link can take it: no
-//! extra thread hop, so nothing but the newest command can ever be written. A `cmd/twist`
-//! sample that does not decode stops the wheels from its own callback (whoever sent it meant
-//! to command them).
+//! Commands are taken raw in Zenoh's own callback (no queue) and go straight to the bridge's
+//! intake (the one the simulator shares), which decodes them and writes at once when the link
+//! can take it: no extra thread hop, so nothing but the newest command is ever written.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -13,12 +11,12 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use omni_mecanum::{RobotConfig, SafetyGate};
-use omni_protocol::{EStop, Header, TwistCmd, WheelDutyCmd, WheelState};
+use omni_protocol::{BridgeStatus, Header, WheelState};
 use omni_runtime::{Node, RateLimit};
-use tracing::{info, warn};
+use tracing::info;
 
 use crate::core::{BridgeConfig, BridgeCore, WheelReport};
-use crate::serial::{self, SerialBridge};
+use crate::serial::{self, Report, SerialBridge};
 
 /// Everything the bridge node needs besides its Zenoh node.
 #[derive(Debug, Clone)]
@@ -40,10 +38,11 @@ pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
     serial::install_panic_hook();
     let clock = *node.clock();
     let wheels = node.publisher::<WheelState>().await?;
+    let statuses = node.publisher::<BridgeStatus>().await?;
     // Each report is stamped where it is made, right after its duties were written, and
     // published from here: the stamp says when the wheels were told, whenever it is sent.
-    let (tx, mut reports) = tokio::sync::mpsc::unbounded_channel::<(WheelReport, u64)>();
-    let gate = SafetyGate::new(setup.robot.drive_model(), setup.robot.safety)
+    let (tx, mut reports) = tokio::sync::mpsc::unbounded_channel::<(Report, u64)>();
+    let gate = SafetyGate::new(setup.robot.drive_model(), setup.robot.safety, &setup.robot.sources)
         .allow_calibration(setup.allow_calibration);
     let core = BridgeCore::new(gate, setup.config, clock.now_s());
     let bridge = Arc::new(
@@ -64,86 +63,25 @@ pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
         port = %setup.port.display(),
         baud = setup.config.baud,
         command_timeout_s = setup.robot.safety.command_timeout_s,
+        sources = ?setup.robot.sources,
         keepalive_s = ?setup.config.keepalive_s,
         settle_s = setup.config.settle_s,
         allow_calibration = setup.allow_calibration,
         "motor bridge serving"
     );
 
-    let _twists = {
-        let (bridge, zero) = (bridge.clone(), bridge.clone());
-        let (bad, refused) = (RateLimit::new(WARN_EVERY), RateLimit::new(WARN_EVERY));
-        node.subscribe::<TwistCmd>(
-            move |cmd| {
-                if let Err(e) = bridge.twist(cmd.msg.twist, cmd.received)
-                    && let Some(n) = refused.check()
-                {
-                    warn!(suppressed = n, "twist refused, motors zeroed: {e}");
-                }
-            },
-            move |sample, e| {
-                zero.bad_command(sample.received);
-                if let Some(n) = bad.check() {
-                    warn!(
-                        suppressed = n,
-                        "undecodable sample on {}, motors zeroed: {e}",
-                        sample.key()
-                    );
-                }
-            },
-        )
-        .await?
-    };
-    let _estops = {
+    let prefix = format!("omni/{}/", node.robot());
+    let _commands = {
         let bridge = bridge.clone();
-        let bad = RateLimit::new(WARN_EVERY);
-        node.subscribe::<EStop>(
-            move |e| {
-                if !bridge.estop(e.msg.engaged, &e.msg.reason, e.received) {
-                    // A repeat: senders send several, it latches.
-                } else if e.msg.engaged {
-                    warn!(reason = %e.msg.reason, "E-STOP engaged: motors zeroed until released");
-                } else {
-                    info!(
-                        reason = %e.msg.reason,
-                        "e-stop released (motors stay at zero until the next command)"
-                    );
-                }
-            },
-            move |_, e| {
-                if let Some(n) = bad.check() {
-                    warn!(suppressed = n, "undecodable e-stop sample ignored: {e}");
-                }
-            },
-        )
-        .await?
-    };
-    let _duties = {
-        let bridge = bridge.clone();
-        let allowed = setup.allow_calibration;
-        let refused = Arc::new(RateLimit::new(WARN_EVERY));
-        let bad = refused.clone();
-        node.subscribe::<WheelDutyCmd>(
-            move |cmd| {
-                let result = if allowed {
-                    bridge
-                        .wheel_duty(cmd.msg.wheel, cmd.msg.duty, cmd.received)
-                        .map_err(|e| e.to_string())
-                } else {
-                    Err("ignored: start the bridge with --allow-calibration".to_owned())
-                };
-                if let Err(e) = result
-                    && let Some(n) = refused.check()
-                {
-                    warn!(suppressed = n, "wheel duty refused: {e}");
-                }
-            },
-            move |_, e| {
-                if let Some(n) = bad.check() {
-                    warn!(suppressed = n, "wheel duty refused: {e}");
-                }
-            },
-        )
+        let floods = RateLimit::new(WARN_EVERY);
+        node.subscribe_raw(&format!("{prefix}cmd/**"), move |sample| {
+            let topic = sample.key().strip_prefix(&prefix).unwrap_or_default();
+            let encoding = sample.encoding().to_string();
+            if let Some(heard) = bridge.sample(topic, &encoding, &sample.payload(), sample.received)
+            {
+                omni_runtime::log_limited(heard.log_line(), heard.floods(), &floods);
+            }
+        })
         .await?
     };
 
@@ -154,21 +92,33 @@ pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
             why = &mut shutdown => break why,
             report = reports.recv() => {
                 let Some((report, stamp_ns)) = report else { break "bridge stopped" };
-                wheels.put_stamped(wheel_state(report), stamp_ns).await?;
+                publish(&wheels, &statuses, report, stamp_ns).await?;
             }
         }
     };
     bridge.shutdown(why);
-    // The zero state the shutdown published, and anything before it.
+    // The zero state and closed status the shutdown published, and anything before them.
     while let Ok((report, stamp_ns)) = reports.try_recv() {
-        let _ = wheels.put_stamped(wheel_state(report), stamp_ns).await;
+        let _ = publish(&wheels, &statuses, report, stamp_ns).await;
     }
     Ok(())
 }
 
+async fn publish(
+    wheels: &omni_runtime::Publisher<WheelState>,
+    statuses: &omni_runtime::Publisher<BridgeStatus>,
+    report: Report,
+    stamp_ns: u64,
+) -> Result<()> {
+    match report {
+        Report::Wheels(r) => wheels.put_stamped(wheel_state(r), stamp_ns).await.map(drop),
+        Report::Status(s) => statuses.put_stamped(s, stamp_ns).await.map(drop),
+    }
+}
+
 fn wheel_state(r: WheelReport) -> WheelState {
     // The publisher fills in the header.
-    WheelState { header: Header::default(), omega: r.omega, duty: r.duty }
+    WheelState { header: Header::default(), omega: r.omega, duty: r.duty, angle_rad: r.angle_rad }
 }
 
 struct ZeroOnDrop(Arc<SerialBridge>);

@@ -125,7 +125,13 @@ impl Zenoh {
             .build()
             .unwrap();
         let node = rt.block_on(Node::start("test", &stack.client_args())).unwrap();
-        let publisher = rt.block_on(node.publisher::<TwistCmd>()).unwrap();
+        let publisher = rt
+            .block_on(
+                node.source_publisher::<TwistCmd>(
+                    &omni_protocol::SourceName::new("teleop").unwrap(),
+                ),
+            )
+            .unwrap();
         let (twist, mut rx) = tokio::sync::watch::channel(None::<Twist2>);
         let twists_sent = Arc::new(AtomicU64::new(0));
         let sent = twists_sent.clone();

@@ -21,7 +21,7 @@ fn child(port: &str) -> ! {
     serial::install_panic_hook();
     let robot = RobotConfig::seed();
     let clock = Clock::new();
-    let gate = SafetyGate::new(robot.drive_model(), robot.safety);
+    let gate = SafetyGate::new(robot.drive_model(), robot.safety, &robot.sources);
     let config = BridgeConfig { settle_s: 0.0, ..BridgeConfig::default() };
     let core = BridgeCore::new(gate, config, clock.now_s());
     let bridge =
@@ -29,7 +29,7 @@ fn child(port: &str) -> ! {
     let deadline = Instant::now() + Duration::from_secs(10);
     while bridge.stats().updates_written.load(std::sync::atomic::Ordering::Relaxed) < 3 {
         assert!(Instant::now() < deadline, "the child bridge never wrote");
-        bridge.twist(Twist2::new(0.3, 0.0, 0.0), Instant::now()).unwrap();
+        bridge.twist("controller", Twist2::new(0.3, 0.0, 0.0), Instant::now()).unwrap();
         std::thread::sleep(Duration::from_millis(10));
     }
     // Commands keep coming while the panic is reported: none may reach the wire after the
@@ -38,8 +38,11 @@ fn child(port: &str) -> ! {
     let spammer = bridge.clone();
     std::thread::spawn(move || {
         for i in 0.. {
-            let _ = spammer
-                .twist(Twist2::new(0.1 + f64::from(i % 10) * 0.01, 0.0, 0.0), Instant::now());
+            let _ = spammer.twist(
+                "controller",
+                Twist2::new(0.1 + f64::from(i % 10) * 0.01, 0.0, 0.0),
+                Instant::now(),
+            );
             std::thread::sleep(Duration::from_micros(500));
         }
     });

@@ -40,7 +40,7 @@ enum Command {
     /// Jog the robot: publish a twist for a while, then zero.
     Drive(operate::drive::Args),
     /// Engage (or with --release, release) the e-stop.
-    Estop(operate::drive::EstopArgs),
+    Estop(operate::estop::EstopArgs),
     /// A MegaPi on a pseudo-terminal, for running the bridge without a board.
     MegapiEmulator(node::megapi_emulator::Args),
 
@@ -78,7 +78,7 @@ fn main() -> ExitCode {
         Command::MotorBridge(a) => node::motor_bridge::run(a),
         Command::Router(a) => node::run_router(a),
         Command::Drive(a) => operate::drive::run(a),
-        Command::Estop(a) => operate::drive::run_estop(a),
+        Command::Estop(a) => operate::estop::run_estop(a),
         Command::MegapiEmulator(a) => node::megapi_emulator::run(a),
         Command::Topics(a) => inspect::topics::run(a),
         Command::Echo(a) => inspect::echo::run(a),

@@ -22,7 +22,7 @@ pub mod subscription;
 
 pub use args::{CommonArgs, Mode, ZenohArgs};
 pub use clock::Clock;
-pub use logging::RateLimit;
+pub use logging::{RateLimit, log_limited};
 pub use node::Node;
 pub use pubsub::{Latest, Publisher, RawPublisher, Received, Subscriber, SubscriberStats};
 pub use qos::Qos;

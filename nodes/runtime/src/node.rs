@@ -64,6 +64,14 @@ impl Node {
         Publisher::declare(&self.session, self.robot.key(T::TOPIC), self.clock).await
     }
 
+    /// A publisher of `T` as command source `source` (`cmd/twist/<source>`).
+    pub async fn source_publisher<T: Message>(
+        &self,
+        source: &omni_protocol::SourceName,
+    ) -> Result<Publisher<T>> {
+        Publisher::declare(&self.session, self.robot.source_key(T::TOPIC, source), self.clock).await
+    }
+
     /// Every sample of `T` in order.
     pub async fn subscriber<T: Message>(&self) -> Result<Subscriber<T>> {
         self.subscriber_on(T::TOPIC).await
@@ -111,14 +119,14 @@ impl Node {
         Publisher::declare(&self.session, self.robot.key(topic), self.clock).await
     }
 
-    /// `T` on `topic` with another QoS than the topic's (a test that must count every
-    /// command it sent blocks instead of dropping).
+    /// `T` on `key` with another QoS than its topic's (a test that must count every command
+    /// it sent blocks instead of dropping).
     pub async fn publisher_with<T: Message>(
         &self,
-        topic: omni_protocol::Topic,
+        key: omni_protocol::Key,
         qos: Qos,
     ) -> Result<Publisher<T>> {
-        Publisher::declare_with(&self.session, self.robot.key(topic), self.clock, qos).await
+        Publisher::declare_with(&self.session, key, self.clock, qos).await
     }
 
     pub async fn latest_on<T: Message>(&self, topic: omni_protocol::Topic) -> Result<Latest<T>> {

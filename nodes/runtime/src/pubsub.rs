@@ -92,6 +92,13 @@ impl<T: Message> Publisher<T> {
         clock: Clock,
         qos: Qos,
     ) -> Result<Self> {
+        if key.is_pattern() {
+            anyhow::bail!(
+                "cannot publish on {key}: a {} publisher names its command source \
+                 (Node::source_publisher)",
+                key.topic
+            );
+        }
         let raw =
             RawPublisher::declare(session, &key.to_string(), Encoding::from(T::ENCODING), qos)
                 .await?;

@@ -22,9 +22,11 @@ impl Qos {
         express: true,
     };
     /// The e-stop: never lost. Its own slot so that its priority can be raised on its own.
+    /// Blocking (a full queue waits, never drops), the highest priority (ahead of any
+    /// backlog of other samples on the same link), express.
     pub const ESTOP: Qos = Qos {
         congestion_control: CongestionControl::Block,
-        priority: Priority::DEFAULT,
+        priority: Priority::RealTime,
         express: true,
     };
     /// Everything a consumer must see in full: the estimator integrates every wheel state,
@@ -39,10 +41,11 @@ impl Qos {
     pub const fn of(topic: Topic) -> Qos {
         match topic {
             Topic::CmdTwist | Topic::CmdWheelDuty => Qos::COMMAND,
-            Topic::CmdEStop => Qos::ESTOP,
+            Topic::CmdEStop | Topic::CmdEStopRelease => Qos::ESTOP,
             Topic::PlanGoal
             | Topic::PlanStatus
             | Topic::StateWheels
+            | Topic::StateBridge
             | Topic::StatePose
             | Topic::SimTruth => Qos::STATE,
         }
@@ -67,8 +70,10 @@ mod tests {
             let drop = matches!(topic, Topic::CmdTwist | Topic::CmdWheelDuty);
             assert_eq!(qos.congestion_control == CongestionControl::Drop, drop, "{topic:?}");
         }
-        assert_eq!(Qos::of_key("omni/r1/cmd/twist"), Qos::COMMAND);
+        assert_eq!(Qos::of_key("omni/r1/cmd/twist/teleop"), Qos::COMMAND);
         assert_eq!(Qos::of_key("omni/r1/cmd/estop"), Qos::ESTOP);
+        assert_eq!(Qos::of_key("omni/r1/cmd/estop_release"), Qos::ESTOP);
+        assert_eq!(Qos::ESTOP.priority, Priority::RealTime);
         assert_eq!(Qos::of_key("somewhere/else"), Qos::STATE);
     }
 }

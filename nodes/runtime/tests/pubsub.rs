@@ -79,8 +79,11 @@ async fn typed_pubsub_drops_garbage_and_keeps_only_the_newest_command() {
     // order, and the latest-only subscriber holds the newest command received, once.
     let mut fifo = b.subscriber::<TwistCmd>().await.unwrap();
     let mut latest = b.latest::<TwistCmd>().await.unwrap();
-    let publisher = a.publisher::<TwistCmd>().await.unwrap();
-    assert_eq!(publisher.key().to_string(), "omni/rt1/cmd/twist");
+    let publisher = a
+        .source_publisher::<TwistCmd>(&omni_protocol::SourceName::new("teleop").unwrap())
+        .await
+        .unwrap();
+    assert_eq!(publisher.key().to_string(), "omni/rt1/cmd/twist/teleop");
     let matched = publisher.wait_for_subscriber(Duration::from_secs(10)).await;
     assert!(matched, "the twist subscription never matched");
     for i in 0..10 {
@@ -102,7 +105,7 @@ async fn typed_pubsub_drops_garbage_and_keeps_only_the_newest_command() {
 
     // Garbage, a pose on the twist key, and a NaN twist: all dropped and counted.
     let raw = a.session();
-    let key = "omni/rt1/cmd/twist";
+    let key = "omni/rt1/cmd/twist/teleop";
     raw.put(key, vec![1u8, 2, 3]).encoding(TwistCmd::ENCODING).await.unwrap();
     raw.put(
         key,
@@ -151,7 +154,10 @@ async fn robots_do_not_hear_each_other_and_liveliness_reports_missing_nodes() {
     }
 
     let sub = two.subscriber::<TwistCmd>().await.unwrap();
-    let publisher = one.publisher::<TwistCmd>().await.unwrap();
+    let publisher = one
+        .source_publisher::<TwistCmd>(&omni_protocol::SourceName::new("teleop").unwrap())
+        .await
+        .unwrap();
     for _ in 0..20 {
         publisher.put(twist(1.0)).await.unwrap();
         tokio::time::sleep(Duration::from_millis(10)).await;
@@ -193,7 +199,10 @@ async fn decoding_subscriptions_hand_over_bad_samples_and_raw_ones_see_every_key
         .await
         .unwrap();
 
-    let publisher = a.publisher::<TwistCmd>().await.unwrap();
+    let publisher = a
+        .source_publisher::<TwistCmd>(&omni_protocol::SourceName::new("teleop").unwrap())
+        .await
+        .unwrap();
     assert!(publisher.wait_for_subscriber(Duration::from_secs(10)).await);
     let poses = a.publisher::<PoseEstimate>().await.unwrap();
     let mut n = 0.0;
@@ -207,12 +216,13 @@ async fn decoding_subscriptions_hand_over_bad_samples_and_raw_ones_see_every_key
         PoseEstimate { header: Header::default(), pose: Default::default(), twist: Twist2::ZERO };
     let sent = poses.put(pose).await.unwrap();
     assert_eq!(sent.header.seq, 0, "the publisher stamps the header");
-    let garbage = a.raw_publisher("omni/rt2/cmd/twist", TwistCmd::ENCODING.into()).await.unwrap();
+    let garbage =
+        a.raw_publisher("omni/rt2/cmd/twist/teleop", TwistCmd::ENCODING.into()).await.unwrap();
     garbage.put(vec![1u8, 2, 3]).await.unwrap();
 
     eventually("the undecodable twist", || bad.lock().unwrap().len() == 1).await;
     let (key, err) = bad.lock().unwrap()[0].clone();
-    assert_eq!(key, "omni/rt2/cmd/twist");
+    assert_eq!(key, "omni/rt2/cmd/twist/teleop");
     assert!(err.contains("TwistCmd"), "{err}");
     assert_eq!(twists.stats().undecodable(), 1);
     assert!(good.lock().unwrap().iter().all(|vx| vx.is_finite()));
@@ -224,7 +234,7 @@ async fn decoding_subscriptions_hand_over_bad_samples_and_raw_ones_see_every_key
     })
     .await;
     eventually("the garbage on the raw subscription", || {
-        keys.lock().unwrap().iter().any(|(k, _, len)| k == "omni/rt2/cmd/twist" && *len == 3)
+        keys.lock().unwrap().iter().any(|(k, _, len)| k == "omni/rt2/cmd/twist/teleop" && *len == 3)
     })
     .await;
     assert!(raw.stats().received() >= 3);

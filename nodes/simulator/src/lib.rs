@@ -6,22 +6,22 @@
 //! * [`Plant`]: four duties in (what the bridge would send), the TRUE pose out, integrated
 //!   exactly (see [`Plant::step`]).
 //! * [`SimulatorCore`]: what the simulator node does in place of the motor bridge: the same
-//!   [`SafetyGate`] (newest twist, deadman, e-stop) and drive mapping as the bridge, then the
+//!   intake (sources by rank, deadman, e-stop) and drive mapping as the bridge, then the
 //!   plant. It reports the [`WheelState`] the bridge would report (the nominal omegas of the
 //!   duties: what the estimator believes) and the true pose (`sim/truth`).
 //! * [`Rng`]: a tiny seeded generator (SplitMix64 + Box-Muller), so runs repeat exactly.
 //!
 //! All pure: no I/O, no clock; time comes in as arguments.
 
+mod core;
 pub mod shell;
 
+pub use crate::core::{SimStep, SimulatorCore};
+
 use omni_mecanum::config::{Invalid, Validate};
-use omni_mecanum::drive::DriveOutput;
 use omni_mecanum::robot::RobotConfig;
-use omni_mecanum::{
-    GateError, Geometry, SafetyGate, WheelCalibration, frames, integrate_body_twist,
-};
-use omni_protocol::{Header, Pose2, PoseEstimate, Twist2, Wheel, WheelState};
+use omni_mecanum::{Geometry, WheelCalibration, frames, integrate_body_twist};
+use omni_protocol::{Pose2, Twist2, Wheel};
 use serde::{Deserialize, Serialize};
 
 /// How one simulated wheel really responds (absent: exactly as `robot.toml` says).
@@ -309,94 +309,5 @@ impl Plant {
 
     fn slipped(&self, t: Twist2) -> Twist2 {
         Twist2::new(t.vx * self.keep.vx, t.vy * self.keep.vy, t.wz * self.keep.wz)
-    }
-}
-
-/// One simulator step's reports.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SimStep {
-    /// What the bridge would report for the duties applied from the step's start: the duties
-    /// and their nominal omegas (`robot.toml`'s model, what the estimator believes). Header left
-    /// default: the shell's publisher stamps it.
-    pub wheels: WheelState,
-    /// The true pose at the step's end, with the true world twist.
-    pub truth: PoseEstimate,
-}
-
-/// The simulator node's core: safety gate + drive mapping (as the bridge) + plant.
-#[derive(Debug, Clone)]
-pub struct SimulatorCore {
-    gate: SafetyGate,
-    plant: Plant,
-    /// What the wheels were told at the previous [`SimulatorCore::advance`] (real-time use).
-    applied: DriveOutput,
-}
-
-impl SimulatorCore {
-    pub fn new(robot: &RobotConfig, plant: &PlantConfig, initial: Pose2) -> Self {
-        Self {
-            gate: SafetyGate::new(robot.drive_model(), robot.safety),
-            plant: Plant::new(robot, plant, initial),
-            applied: DriveOutput::STOP,
-        }
-    }
-
-    /// A body twist received at `now_s`. A refused twist (non-finite, absurd, e-stopped) zeroes
-    /// the wheels, exactly as on the bridge.
-    pub fn on_twist(&mut self, twist: Twist2, now_s: f64) -> Result<(), GateError> {
-        self.gate.on_twist(twist, now_s)
-    }
-
-    /// E-stop engaged (latches) or released.
-    pub fn on_estop(&mut self, engaged: bool, reason: &str) {
-        self.gate.on_estop(engaged, reason);
-    }
-
-    /// Runs the plant from `now_s` for `dt_s` with the duties the gate allows at `now_s`.
-    pub fn step(&mut self, now_s: f64, dt_s: f64) -> SimStep {
-        let out: DriveOutput = self.gate.output(now_s);
-        self.plant.step(out.duty, dt_s);
-        SimStep {
-            wheels: WheelState { header: Header::default(), omega: out.omega, duty: out.duty },
-            truth: PoseEstimate {
-                header: Header::default(),
-                pose: self.plant.pose(),
-                twist: self.plant.world_twist(),
-            },
-        }
-    }
-
-    /// Real time, where the coming interval is not known in advance (the simulator node): runs
-    /// the plant over the `elapsed_s` that has passed since the previous call with the duties
-    /// applied then, then applies the duties the gate allows at `now_s`, held until the next
-    /// call. The wheel state (stamped now by the shell) and the truth are both at `now_s`, so
-    /// an estimator integrating between stamps follows the plant exactly.
-    pub fn advance(&mut self, now_s: f64, elapsed_s: f64) -> SimStep {
-        self.plant.step(self.applied.duty, elapsed_s);
-        self.applied = self.gate.output(now_s);
-        SimStep {
-            wheels: WheelState {
-                header: Header::default(),
-                omega: self.applied.omega,
-                duty: self.applied.duty,
-            },
-            truth: PoseEstimate {
-                header: Header::default(),
-                pose: self.plant.pose(),
-                twist: self.plant.world_twist(),
-            },
-        }
-    }
-
-    pub fn gate(&self) -> &SafetyGate {
-        &self.gate
-    }
-
-    pub fn plant(&self) -> &Plant {
-        &self.plant
-    }
-
-    pub fn plant_mut(&mut self) -> &mut Plant {
-        &mut self.plant
     }
 }

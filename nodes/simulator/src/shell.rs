@@ -1,76 +1,100 @@
-//! The simulator's Zenoh shell: the plant on wall time at a fixed rate, obeying the newest
-//! `cmd/twist` through the same safety gate and drive mapping as the motor bridge, publishing
-//! `state/wheels` (what the bridge would) and `sim/truth`.
+//! The simulator's Zenoh shell: the plant on wall time at a fixed rate, obeying `cmd/**`
+//! through the motor bridge's own intake (same decoding, sources, deadman, e-stop), publishing
+//! `state/wheels` (what the bridge would), `state/bridge` and `sim/truth`.
 //!
 //! Like the bridge, it slows to an idle rate while the wheels are stopped and no command is
 //! being obeyed (a parked robot should cost next to nothing), and is back at full rate on the
 //! first command.
 
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::Result;
-use omni_protocol::{EStop, PoseEstimate, Topic, TwistCmd, WheelState};
+use omni_mecanum::StatusPacer;
+use omni_protocol::{BridgeStatus, PoseEstimate, Topic, WheelState};
 use omni_runtime::{Node, RateLimit};
-use tracing::{info, warn};
 
 use crate::SimulatorCore;
 
-/// Refused twists are logged at most this often.
+/// Refused commands are logged at most this often.
 const WARN_EVERY: Duration = Duration::from_secs(2);
 
-pub async fn run(
-    node: &Node,
-    mut core: SimulatorCore,
-    rate_hz: f64,
-    idle_rate_hz: f64,
-) -> Result<()> {
-    let mut twists = node.latest::<TwistCmd>().await?;
-    let mut estops = node.subscriber::<EStop>().await?;
-    let wheels = node.publisher::<WheelState>().await?;
-    let truth = node.publisher_on::<PoseEstimate>(Topic::SimTruth).await?;
+pub async fn run(node: &Node, core: SimulatorCore, rate_hz: f64, idle_rate_hz: f64) -> Result<()> {
     let clock = *node.clock();
+    let core = Arc::new(Mutex::new(core));
+    let woken = Arc::new(tokio::sync::Notify::new());
+    let prefix = format!("omni/{}/", node.robot());
+    let _commands = {
+        let (core, woken) = (core.clone(), woken.clone());
+        let floods = RateLimit::new(WARN_EVERY);
+        node.subscribe_raw(&format!("{prefix}cmd/**"), move |sample| {
+            let topic = sample.key().strip_prefix(&prefix).unwrap_or_default();
+            let encoding = sample.encoding().to_string();
+            let now_s = clock.at_s(sample.received);
+            let heard = lock(&core).on_sample(topic, &encoding, &sample.payload(), now_s);
+            omni_runtime::log_limited(heard.log_line(), heard.floods(), &floods);
+            woken.notify_one();
+        })
+        .await?
+    };
+    let wheels = node.publisher::<WheelState>().await?;
+    let statuses = node.publisher::<BridgeStatus>().await?;
+    let truth = node.publisher_on::<PoseEstimate>(Topic::SimTruth).await?;
+    let mut status_pacer = StatusPacer::new(StatusPacer::PERIOD_S);
     let period = Duration::from_secs_f64(1.0 / rate_hz);
     let idle_period = Duration::from_secs_f64(1.0 / idle_rate_hz.min(rate_hz));
     let mut next = tokio::time::Instant::now();
     let mut last_s = clock.now_s();
     let mut idle = false;
-    let refused = RateLimit::new(WARN_EVERY);
     let shutdown = omni_runtime::shutdown_signal();
     tokio::pin!(shutdown);
     loop {
-        let mut woken_by = None;
+        let mut woke_early = false;
         tokio::select! {
             _ = &mut shutdown => return Ok(()),
             () = tokio::time::sleep_until(next) => {}
             // A command while parked: back to full rate at once if it moves the wheels.
-            Some(twist) = twists.changed(), if idle => woken_by = Some(twist),
-        }
-        while let Some(estop) = estops.try_recv() {
-            info!(engaged = estop.msg.engaged, reason = %estop.msg.reason, "e-stop");
-            core.on_estop(estop.msg.engaged, &estop.msg.reason);
-        }
-        let woke_early = woken_by.is_some();
-        if let Some(twist) = twists.take_new().or(woken_by)
-            && let Err(err) = core.on_twist(twist.msg.twist, clock.at_s(twist.received))
-            && let Some(suppressed) = refused.check()
-        {
-            warn!(suppressed, "twist refused, wheels stopped: {err}");
+            () = woken.notified(), if idle => woke_early = true,
         }
         let now_s = clock.now_s();
-        if woke_early && core.gate().stopped_at(now_s) {
-            // A zero twist while parked changes nothing: keep the idle pace.
-            continue;
-        }
-        // The real elapsed time, so the plant keeps pace with the wall clock; a stall (a
-        // suspended process) is not replayed as one huge step.
-        let elapsed_s = (now_s - last_s).clamp(0.0, 5.0 * idle_period.as_secs_f64());
-        last_s = now_s;
-        let step = core.advance(now_s, elapsed_s);
+        let (step, status, parked) = {
+            let mut core = lock(&core);
+            if woke_early
+                && core.gate().stopped_at(now_s)
+                && !status_pacer.would_change(&core.status())
+            {
+                // A zero twist while parked changes nothing: keep the idle pace.
+                continue;
+            }
+            // The real elapsed time, so the plant keeps pace with the wall clock; a stall (a
+            // suspended process) is not replayed as one huge step.
+            let elapsed_s = (now_s - last_s).clamp(0.0, 5.0 * idle_period.as_secs_f64());
+            last_s = now_s;
+            let step = core.advance(now_s, elapsed_s);
+            let status = core.status();
+            let status = status_pacer.due(&status, now_s).then_some(status);
+            // Parked: every wheel told zero (no command, the deadman, an e-stop, or zero
+            // twists) and the plant at rest (a lagging motor may still be spinning down).
+            let parked =
+                step.wheels.duty == [0; 4] && core.plant().omega().iter().all(|w| w.abs() < 1e-9);
+            (step, status, parked)
+        };
         wheels.put(step.wheels).await?;
         truth.put(step.truth).await?;
-        // Parked: every wheel told zero (no command, the deadman, an e-stop, or zero twists)
-        // and the plant at rest (a lagging motor may still be spinning down).
-        idle = step.wheels.duty == [0; 4] && core.plant().omega().iter().all(|w| w.abs() < 1e-9);
-        next = tokio::time::Instant::now() + if idle { idle_period } else { period };
+        if let Some(status) = status {
+            statuses.put(status).await?;
+        }
+        idle = parked;
+        let wait = if idle {
+            idle_period.min(Duration::from_secs_f64(StatusPacer::PERIOD_S))
+        } else {
+            period
+        };
+        next = tokio::time::Instant::now() + wait;
     }
+}
+
+/// A panic elsewhere cannot leave the plant half-stepped: every step is one call.
+fn lock(core: &Mutex<SimulatorCore>) -> std::sync::MutexGuard<'_, SimulatorCore> {
+    core.lock().unwrap_or_else(|p| p.into_inner())
 }

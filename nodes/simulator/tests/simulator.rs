@@ -30,8 +30,12 @@ fn the_ideal_plant_is_what_the_estimator_believes() {
     for k in 0..400 {
         let t = k as f64 * dt;
         let a = k as f64 * 0.1;
-        sim.on_twist(Twist2::new(0.2 * a.cos(), 0.15 * (1.3 * a).sin(), 0.6 * (0.7 * a).cos()), t)
-            .unwrap();
+        sim.on_twist(
+            "controller",
+            Twist2::new(0.2 * a.cos(), 0.15 * (1.3 * a).sin(), 0.6 * (0.7 * a).cos()),
+            t,
+        )
+        .unwrap();
         let step = sim.step(t, dt);
         assert_ne!(step.wheels.duty, [0; 4]);
         let body = robot.geometry.forward(step.wheels.omega);
@@ -62,7 +66,7 @@ fn the_plant_has_its_own_gains_and_dead_zones() {
     assert_eq!(w[3], 0.0, "duty 15 is inside the plant's dead zone of 20");
     // The simulator reports what the nominal model believes: the rr wheel "turns".
     let mut sim = SimulatorCore::new(&robot, &config, Pose2::default());
-    sim.on_twist(Twist2::new(0.02, 0.0, 0.0), 0.0).unwrap();
+    sim.on_twist("controller", Twist2::new(0.02, 0.0, 0.0), 0.0).unwrap();
     let step = sim.step(0.0, 0.05);
     assert!(step.wheels.duty.iter().all(|&d| d > 0 && d < 20));
     assert!(step.wheels.omega[3] > 0.0);
@@ -154,19 +158,19 @@ fn the_gate_stands_in_front_of_the_plant() {
     let robot = RobotConfig::seed();
     let mut sim = SimulatorCore::new(&robot, &PlantConfig::default(), Pose2::default());
     assert_eq!(sim.step(0.0, 0.05).wheels.duty, [0; 4], "idle before any command");
-    sim.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.05).unwrap();
+    sim.on_twist("controller", Twist2::new(0.2, 0.0, 0.0), 0.05).unwrap();
     assert_ne!(sim.step(0.05, 0.05).wheels.duty, [0; 4]);
     // The deadman: no command for longer than robot.toml's command_timeout_s (0.3 s).
     let still = sim.step(0.4, 0.05);
     assert_eq!(still.wheels.duty, [0; 4]);
     assert_eq!(still.truth.twist, Twist2::ZERO);
     // E-stop latches; absurd twists are refused and stop the wheels.
-    sim.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.5).unwrap();
-    sim.on_estop(true, "test");
+    sim.on_twist("controller", Twist2::new(0.2, 0.0, 0.0), 0.5).unwrap();
+    sim.engage("test");
     assert_eq!(sim.step(0.5, 0.05).wheels.duty, [0; 4]);
-    assert!(sim.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.55).is_err());
-    sim.on_estop(false, "");
-    assert!(sim.on_twist(Twist2::new(5.0, 0.0, 0.0), 0.6).is_err());
+    assert!(sim.on_twist("controller", Twist2::new(0.2, 0.0, 0.0), 0.55).is_err());
+    sim.release();
+    assert!(sim.on_twist("controller", Twist2::new(5.0, 0.0, 0.0), 0.6).is_err());
     assert_eq!(sim.step(0.6, 0.05).wheels.duty, [0; 4]);
 }
 
@@ -190,13 +194,13 @@ fn advance_holds_the_previous_duties_over_the_elapsed_interval() {
     use omni_simulator::{PlantConfig, SimulatorCore};
     let robot = RobotConfig::seed();
     let mut core = SimulatorCore::new(&robot, &PlantConfig::default(), Pose2::default());
-    core.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.0).unwrap();
+    core.on_twist("controller", Twist2::new(0.2, 0.0, 0.0), 0.0).unwrap();
     // The first call applies the twist; nothing has moved yet.
     let first = core.advance(0.0, 0.0);
     assert_eq!(first.truth.pose, Pose2::default());
     assert!(first.wheels.omega.iter().all(|w| *w > 0.0));
     // 0.1 s later the plant has driven 0.1 s with those duties, whatever comes next.
-    core.on_twist(Twist2::ZERO, 0.1).unwrap();
+    core.on_twist("controller", Twist2::ZERO, 0.1).unwrap();
     let second = core.advance(0.1, 0.1);
     let expected = robot.geometry.forward(first.wheels.omega).vx * 0.1;
     assert!((second.truth.pose.x - expected).abs() < 1e-12, "{:?}", second.truth.pose);

@@ -13,7 +13,8 @@ fn config() -> BridgeConfig {
 
 fn core_with(config: BridgeConfig) -> BridgeCore {
     let robot = RobotConfig::seed();
-    let gate = SafetyGate::new(robot.drive_model(), robot.safety).allow_calibration(true);
+    let gate =
+        SafetyGate::new(robot.drive_model(), robot.safety, &robot.sources).allow_calibration(true);
     BridgeCore::new(gate, config, 0.0)
 }
 
@@ -60,7 +61,7 @@ fn zero_on_open_then_after_settling_then_serve() {
     assert_eq!((first.reason, duties(&first)), (WriteReason::ZeroOnOpen, [0; 4]));
     assert_eq!(first.bytes.len(), 36);
     // A twist during the settle time is held back (the board may be resetting) ...
-    core.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.5).unwrap();
+    core.on_twist("controller", Twist2::new(0.2, 0.0, 0.0), 0.5).unwrap();
     assert_eq!(core.step(0.5, None).write, None);
     assert_eq!(core.gate_state(), GateState::Driving);
     // ... and has timed out when the settle time ends.
@@ -72,7 +73,7 @@ fn zero_on_open_then_after_settling_then_serve() {
     // The version request rides behind the zeros, once.
     assert_eq!(&zero.bytes[..36], &wire::motor_update(&zero.commands));
     assert_eq!(&zero.bytes[36..], &wire::version_request(0));
-    core.on_twist(Twist2::new(0.2, 0.0, 0.0), 1.1).unwrap();
+    core.on_twist("controller", Twist2::new(0.2, 0.0, 0.0), 1.1).unwrap();
     let u = core.step(1.1, None).write.unwrap();
     assert_eq!((u.reason, u.bytes.len()), (WriteReason::Command, 36));
     assert_ne!(duties(&u), [0; 4]);
@@ -81,7 +82,7 @@ fn zero_on_open_then_after_settling_then_serve() {
 #[test]
 fn twists_map_to_wired_frames() {
     let mut core = serving(config());
-    core.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.01).unwrap();
+    core.on_twist("controller", Twist2::new(0.2, 0.0, 0.0), 0.01).unwrap();
     let u = core.step(0.01, None).write.unwrap();
     // 0.2 / 0.0305 / 0.141124 = 46.47 -> 46 on every wheel; left wheels reversed.
     assert_eq!(u.commands, [(3, -46), (2, 46), (11, -46), (10, 46)]);
@@ -99,7 +100,7 @@ fn only_the_newest_command_is_written_at_the_link_rate() {
     for i in 1..=200 {
         let t = i as f64 * 0.0005;
         newest = i;
-        core.on_twist(Twist2::new(0.001 * f64::from(i % 100), 0.0, 0.0), t).unwrap();
+        core.on_twist("controller", Twist2::new(0.001 * f64::from(i % 100), 0.0, 0.0), t).unwrap();
         if let Some(u) = core.step(t, None).write {
             written.push((t, newest, u));
         }
@@ -121,7 +122,7 @@ fn pacer_keeps_at_most_one_update_behind_the_one_on_the_wire() {
     let mut t = 0.0;
     let mut queued_after_write = Vec::new();
     for i in 0..1000 {
-        core.on_twist(Twist2::new(0.001 * f64::from(i % 200), 0.0, 0.0), t).unwrap();
+        core.on_twist("controller", Twist2::new(0.001 * f64::from(i % 200), 0.0, 0.0), t).unwrap();
         if core.step(t, None).write.is_some() {
             queued_after_write.push(core.pacer.queued_s(t));
         }
@@ -137,7 +138,7 @@ fn pacer_keeps_at_most_one_update_behind_the_one_on_the_wire() {
 #[test]
 fn a_full_kernel_queue_holds_writes_back() {
     let mut core = serving(config());
-    core.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.01).unwrap();
+    core.on_twist("controller", Twist2::new(0.2, 0.0, 0.0), 0.01).unwrap();
     // The kernel still holds 100 bytes (8.7 ms at the baud rate, 9.1 ms on the model's line): wait.
     assert_eq!(core.step(0.01, Some(100)).write, None);
     let wake = core.next_wake_s(0.01);
@@ -159,7 +160,7 @@ fn simulate(
     let mut t = from_s;
     while t <= to_s {
         while let Some((_, twist)) = inputs.next_if(|(ti, _)| *ti <= t) {
-            let _ = core.on_twist(*twist, t);
+            let _ = core.on_twist("controller", *twist, t);
         }
         let step = core.step(t, None);
         if let Some(u) = step.write {
@@ -197,14 +198,14 @@ fn keepalive_repeats_and_state_is_published_while_idle() {
     for k in after.windows(2) {
         assert!((k[1] - k[0] - 0.1).abs() < 1e-6, "{after:?}");
     }
-    // The state at least every 50 ms throughout.
-    assert!(publishes >= 40, "{publishes}");
+    // The state every 20 ms while the wheels turn (1.3 s), every 0.2 s once parked.
+    assert!((65..=75).contains(&publishes), "{publishes}");
 }
 
 #[test]
 fn deadman_zeroes_on_time_without_input() {
     let mut core = serving(BridgeConfig { keepalive_s: None, ..config() });
-    core.on_twist(Twist2::new(0.2, 0.1, 0.3), 1.0).unwrap();
+    core.on_twist("controller", Twist2::new(0.2, 0.1, 0.3), 1.0).unwrap();
     let writes = run(&mut core, 1.0, 2.0);
     assert_eq!(writes.len(), 2);
     assert_ne!(duties(&writes[0].1), [0; 4]);
@@ -216,31 +217,32 @@ fn deadman_zeroes_on_time_without_input() {
 #[test]
 fn estop_zeroes_at_once_and_latches() {
     let mut core = serving(config());
-    core.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.01).unwrap();
+    core.on_twist("controller", Twist2::new(0.2, 0.0, 0.0), 0.01).unwrap();
     assert_ne!(duties(&core.step(0.01, None).write.unwrap()), [0; 4]);
-    core.on_estop(true, "test");
+    core.engage("test");
     // The link is still busy with the last update: the zero goes as soon as it may.
     let writes = run(&mut core, 0.011, 0.02);
     assert_eq!(duties(&writes[0].1), [0; 4]);
     assert!(writes[0].0 <= 0.01 + UPDATE_S);
-    assert!(core.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.05).is_err());
+    assert!(core.on_twist("controller", Twist2::new(0.2, 0.0, 0.0), 0.05).is_err());
     assert_eq!(duties(&core.step(0.05, None).write.unwrap()), [0; 4]);
-    core.on_estop(false, "");
+    core.release();
     assert_eq!(duties(&core.step(0.06, None).write.unwrap()), [0; 4]);
-    core.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.07).unwrap();
+    core.on_twist("controller", Twist2::new(0.2, 0.0, 0.0), 0.07).unwrap();
     assert_ne!(duties(&core.step(0.07, None).write.unwrap()), [0; 4]);
 }
 
 #[test]
 fn bad_commands_zero_the_wheels() {
     let mut core = serving(config());
-    core.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.01).unwrap();
+    core.on_twist("controller", Twist2::new(0.2, 0.0, 0.0), 0.01).unwrap();
     core.step(0.01, None);
-    core.on_bad_command(0.02);
+    let heard = core.on_sample("cmd/twist/controller", "garbage", b"\x01", 0.02);
+    assert!(matches!(heard, Heard::Refused(GateError::Undecodable { .. })), "{heard:?}");
     assert_eq!(duties(&core.step(0.02, None).write.unwrap()), [0; 4]);
     assert_eq!(core.gate_state(), GateState::Rejected);
-    assert!(core.on_twist(Twist2::new(f64::INFINITY, 0.0, 0.0), 0.03).is_err());
-    assert!(core.on_twist(Twist2::new(0.0, 0.0, 100.0), 0.03).is_err());
+    assert!(core.on_twist("controller", Twist2::new(f64::INFINITY, 0.0, 0.0), 0.03).is_err());
+    assert!(core.on_twist("controller", Twist2::new(0.0, 0.0, 100.0), 0.03).is_err());
     let writes = run(&mut core, 0.03, 0.5);
     assert!(writes.iter().all(|(_, u)| duties(u) == [0; 4]));
 }
@@ -257,20 +259,20 @@ fn raw_wheel_duties_reach_one_port() {
 #[test]
 fn link_faults_retry_with_backoff_and_zero_first_on_reopen() {
     let mut core = serving(config());
-    core.on_twist(Twist2::new(0.2, 0.0, 0.0), 0.01).unwrap();
+    core.on_twist("controller", Twist2::new(0.2, 0.0, 0.0), 0.01).unwrap();
     let u = core.step(0.01, None).write.unwrap();
     // The write failed: the port went away.
-    let report = core.on_link_down(0.01);
-    assert_eq!(report, u.report, "the board keeps its last duties");
+    let report = core.on_link_down(0.01, "test");
+    assert_eq!(report.duty, u.report.duty, "the board keeps its last duties");
     let mut attempts = Vec::new();
     let mut t = 0.01;
     while t < 5.0 {
-        core.on_twist(Twist2::new(0.2, 0.0, 0.0), t).unwrap();
+        core.on_twist("controller", Twist2::new(0.2, 0.0, 0.0), t).unwrap();
         let step = core.step(t, None);
         assert_eq!(step.write, None);
         if step.open {
             attempts.push(t);
-            core.on_open_failed(t);
+            core.on_open_failed(t, "test");
         }
         t = core.next_wake_s(t);
     }

@@ -44,7 +44,7 @@ pub(super) fn open(shared: &Arc<Shared>, inner: &mut Inner, now_s: f64) {
             }
         }
         Err(e) => {
-            inner.core.on_open_failed(now_s);
+            inner.core.on_open_failed(now_s, &e.to_string());
             let retry = match inner.core.link() {
                 LinkState::Down { retry_at_s, .. } => retry_at_s - now_s,
                 _ => 0.0,
@@ -65,13 +65,13 @@ pub(super) fn link_lost(shared: &Shared, inner: &mut Inner, why: &str) {
         shared.live_generation.store(0, Ordering::SeqCst);
         zeros::forget_panic_port();
         shared.stats.link_losses.fetch_add(1, Ordering::Relaxed);
-        let report = inner.core.on_link_down(shared.clock.now_s());
+        let report = inner.core.on_link_down(shared.clock.now_s(), why);
         warn!(
             port = %shared.path.display(),
             "serial link lost ({why}); the board keeps its last duties {:?} until reconnected",
             report.duty
         );
-        (shared.publish)(report);
+        (shared.publish)(super::Report::Wheels(report));
     }
 }
 
@@ -124,9 +124,15 @@ fn on_board_event(shared: &Shared, event: BoardEvent) {
         }
         BoardEvent::Banner(version) => {
             info!(firmware = %version, "MegaPi booted (banner)");
+            shared.lock().core.on_firmware(&version.to_string());
+            shared.wake.notify_all();
         }
         BoardEvent::Reply { value: Value::Text(text), .. } => {
-            info!(firmware = %wire::FirmwareVersion::new(&text), "MegaPi firmware version");
+            let version = wire::FirmwareVersion::new(&text);
+            info!(firmware = %version, "MegaPi firmware version");
+            shared.lock().core.on_firmware(&version.to_string());
+            // The timer publishes the change.
+            shared.wake.notify_all();
         }
         BoardEvent::Reply { idx, value } => debug!(idx, ?value, "MegaPi reply"),
         BoardEvent::Garbage(n) => debug!(bytes = n, "unparseable bytes from the MegaPi"),

@@ -10,9 +10,9 @@ use omni_megapi::emulator::{Emulator, EmulatorConfig, MotorRecord};
 
 const TIMEOUT: Duration = Duration::from_secs(5);
 
-fn bridge(path: &Path) -> (SerialBridge, Arc<StdMutex<Vec<WheelReport>>>) {
+fn bridge(path: &Path) -> (SerialBridge, Arc<StdMutex<Vec<Report>>>) {
     let robot = RobotConfig::seed();
-    let gate = SafetyGate::new(robot.drive_model(), robot.safety);
+    let gate = SafetyGate::new(robot.drive_model(), robot.safety, &robot.sources);
     let clock = Clock::new();
     let config = BridgeConfig { settle_s: 0.0, ..BridgeConfig::default() };
     let core = BridgeCore::new(gate, config, clock.now_s());
@@ -33,7 +33,7 @@ fn zeroes_on_open_drives_and_zeroes_on_shutdown() {
     let (ok, records) = emu.wait_for(TIMEOUT, |r| r.len() >= 4);
     assert!(ok, "{records:?}");
     assert_eq!(last_four(&records[..4]), vec![(3, 0), (2, 0), (11, 0), (10, 0)]);
-    bridge.twist(Twist2::new(0.2, 0.0, 0.0), Instant::now()).unwrap();
+    bridge.twist("controller", Twist2::new(0.2, 0.0, 0.0), Instant::now()).unwrap();
     let (ok, _) = emu.wait_for(TIMEOUT, |r| r.iter().any(|m| m.duty == 46));
     assert!(ok);
     // The board acks each frame; the reader thread counts them in its own time.
@@ -47,8 +47,16 @@ fn zeroes_on_open_drives_and_zeroes_on_shutdown() {
     let (ok, records) = emu.wait_for(TIMEOUT, |r| last_four(r) == zeros);
     assert!(ok, "{records:?}");
     let reports = reports.lock().unwrap();
-    assert!(reports.iter().any(|r| r.duty == [46; 4]));
-    assert_eq!(reports.last(), Some(&WheelReport::STOP));
+    let wheels: Vec<&WheelReport> = reports
+        .iter()
+        .filter_map(|r| if let Report::Wheels(w) = r { Some(w) } else { None })
+        .collect();
+    assert!(wheels.iter().any(|r| r.duty == [46; 4]));
+    let last = wheels.last().unwrap();
+    assert_eq!((last.duty, last.omega), ([0; 4], [0.0; 4]));
+    assert!(last.angle_rad.iter().all(|a| *a > 0.0), "the wheels turned: {last:?}");
+    let Some(Report::Status(closed)) = reports.last() else { panic!("{:?}", reports.last()) };
+    assert_eq!(closed.link, omni_protocol::LinkStatus::Closed);
 }
 
 #[test]
@@ -61,7 +69,9 @@ fn reconnects_to_a_new_board_and_zeroes_first() {
     let (bridge, _) = bridge(&link);
     assert!(first.wait_for(TIMEOUT, |r| r.len() >= 4).0);
     // Keep a twist alive all along.
-    let keep = |b: &SerialBridge| b.twist(Twist2::new(0.2, 0.0, 0.0), Instant::now()).unwrap();
+    let keep = |b: &SerialBridge| {
+        b.twist("controller", Twist2::new(0.2, 0.0, 0.0), Instant::now()).unwrap()
+    };
     keep(&bridge);
     assert!(first.wait_for(TIMEOUT, |r| r.iter().any(|m| m.duty == 46)).0);
     drop(first);

@@ -95,9 +95,10 @@ pub fn human(msg: &AnyMessage) -> String {
         AnyMessage::PoseEstimate(m) => format!("{} | {}", pose(&m.pose), twist(&m.twist)),
         AnyMessage::TwistCmd(m) => twist(&m.twist),
         AnyMessage::WheelState(m) => format!(
-            "omega={} duty={}",
+            "omega={} duty={} angle_rad={}",
             per_wheel(&m.omega, |w| format!("{w:.3}")),
-            per_wheel(&m.duty, |d| d.to_string())
+            per_wheel(&m.duty, |d| d.to_string()),
+            per_wheel(&m.angle_rad, |a| format!("{a:.3}"))
         ),
         AnyMessage::Goal(m) => format!(
             "id={} {} tolerance.xy_m={:.4} tolerance.theta_rad={:.4} last={}",
@@ -115,7 +116,22 @@ pub fn human(msg: &AnyMessage) -> String {
             m.distance,
             deg(m.heading_error)
         ),
-        AnyMessage::EStop(m) => format!("engaged={} reason={:?}", m.engaged, m.reason),
+        AnyMessage::EStop(m) => format!("engage reason={:?}", m.reason),
+        AnyMessage::EStopRelease(m) => format!("release reason={:?}", m.reason),
+        AnyMessage::BridgeStatus(m) => format!(
+            "node={} estop={} deadman={} source={} link={:?}{} firmware={} updates_per_s={:.1} \
+             refused={}{}",
+            m.node,
+            m.estop.as_deref().map_or_else(|| "released".to_owned(), |r| format!("LATCHED({r:?})")),
+            m.deadman,
+            m.source.as_deref().unwrap_or("none"),
+            m.link,
+            m.link_error.as_deref().map_or_else(String::new, |e| format!(" link_error={e:?}")),
+            m.firmware.as_deref().unwrap_or("unknown"),
+            m.updates_per_s,
+            m.refused,
+            m.last_refusal.as_deref().map_or_else(String::new, |r| format!(" last_refusal={r:?}")),
+        ),
         AnyMessage::WheelDutyCmd(m) => format!("wheel={} duty={}", m.wheel, m.duty),
     };
     format!("seq={seq} {body}")

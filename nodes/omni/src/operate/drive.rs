@@ -1,14 +1,14 @@
-//! `omni drive`: jog the robot (publish a body twist for a while, then a zero twist), and
-//! `omni estop [--release]`.
+//! `omni drive`: jog the robot as the `teleop` command source (publish a body twist for a
+//! while, then a zero twist).
 //!
-//! Both wait until the bridge (or the simulator) is listening before they publish: a jog that
-//! starts before its route exists loses its first commands, and an e-stop nobody received
-//! must not report success. The runtime's publishers stamp the headers and set the QoS.
+//! It waits until the bridge (or the simulator) is listening before it publishes: a jog that
+//! starts before its route exists loses its first commands. The runtime's publishers stamp the
+//! headers and set the QoS.
 
 use std::time::{Duration, Instant};
 
-use anyhow::{Result, bail};
-use omni_protocol::{EStop, Header, Twist2, TwistCmd};
+use anyhow::Result;
+use omni_protocol::{Header, SourceName, Twist2, TwistCmd};
 use omni_runtime::{CommonArgs, Node};
 use tracing::{info, warn};
 
@@ -59,13 +59,17 @@ impl Args {
     }
 }
 
-fn check_wait(wait: f64) -> Result<(), BadInput> {
+pub(crate) fn check_wait(wait: f64) -> Result<(), BadInput> {
     if wait.is_finite() && (0.0..=60.0).contains(&wait) {
         Ok(())
     } else {
         Err(BadInput(format!("--wait {wait}: must be 0..=60 s")))
     }
 }
+
+/// The command source a person at the keyboard speaks as (`robot.toml` ranks it above the
+/// controller).
+pub const TELEOP: &str = "teleop";
 
 /// Zero twists sent at the end: more than one, so a lost sample does not leave the robot to
 /// the deadman.
@@ -83,7 +87,7 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 async fn drive(node: &Node, args: &Args) -> Result<()> {
-    let twists = node.publisher::<TwistCmd>().await?;
+    let twists = node.source_publisher::<TwistCmd>(&SourceName::new(TELEOP)?).await?;
     if !twists.wait_for_subscriber(Duration::from_secs_f64(args.wait)).await {
         warn!(key = %twists.key(), "no motor bridge or simulator is listening (yet); publishing anyway");
     }
@@ -125,57 +129,6 @@ async fn drive(node: &Node, args: &Args) -> Result<()> {
     }
     info!(twists = sent, elapsed_s = start.elapsed().as_secs_f64(), "stopped: zero twist sent");
     result
-}
-
-#[derive(Debug, clap::Args)]
-pub struct EstopArgs {
-    /// Release a latched e-stop (the motors stay at zero until the next command).
-    #[arg(long)]
-    pub release: bool,
-    /// Why, for the logs.
-    #[arg(long, value_name = "TEXT")]
-    pub reason: Option<String>,
-    /// Wait at most this long for someone (bridge, simulator, controller) to listen, seconds;
-    /// nobody listening is an error.
-    #[arg(long, default_value_t = 3.0, value_name = "S")]
-    pub wait: f64,
-    #[command(flatten)]
-    pub common: CommonArgs,
-}
-
-/// Copies of the e-stop sent: it latches, so repeats are harmless and one lost sample is not.
-const ESTOP_REPEATS: usize = 3;
-
-pub fn run_estop(args: EstopArgs) -> Result<()> {
-    omni_runtime::logging::init();
-    check_wait(args.wait)?;
-    let engaged = !args.release;
-    let reason = args.reason.clone().unwrap_or_else(|| {
-        if engaged { "omni estop".into() } else { "omni estop --release".into() }
-    });
-    omni_runtime::block_on(async move {
-        let node = Node::start("estop", &args.common).await?;
-        let result = async {
-            let estops = node.publisher::<EStop>().await?;
-            if !estops.wait_for_subscriber(Duration::from_secs_f64(args.wait)).await {
-                bail!(
-                    "nobody listens on {} (is the motor bridge or simulator running, on this robot \
-                     name and router?); e-stop NOT delivered",
-                    estops.key()
-                );
-            }
-            for _ in 0..ESTOP_REPEATS {
-                estops.put(EStop::new(Header::default(), engaged, &reason)).await?;
-                tokio::time::sleep(Duration::from_millis(20)).await;
-            }
-            let what = if engaged { "e-stop engaged" } else { "e-stop released" };
-            println!("{what} on {}: {reason}", estops.key());
-            Ok(())
-        }
-        .await;
-        node.close("done").await;
-        result
-    })?
 }
 
 #[cfg(test)]

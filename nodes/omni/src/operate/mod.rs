@@ -1,3 +1,4 @@
 //! Commanding the robot by hand.
 
 pub mod drive;
+pub mod estop;

@@ -38,8 +38,12 @@ fn plan_and_template() {
 #[test]
 fn bridge_verdicts() {
     let step = SweepStep { wheel: Wheel::RearLeft, duty: 120 };
-    let state =
-        |d: i16| WheelState { header: Header::default(), omega: [0.0; 4], duty: [0, 0, d, 0] };
+    let state = |d: i16| WheelState {
+        header: Header::default(),
+        omega: [0.0; 4],
+        duty: [0, 0, d, 0],
+        angle_rad: [0.0; 4],
+    };
     assert_eq!(bridge_verdict(step, &state(120)), BridgeVerdict::Obeying);
     assert_eq!(bridge_verdict(step, &state(100)), BridgeVerdict::Obeying, "clamped by max_duty");
     assert_eq!(bridge_verdict(step, &state(0)), BridgeVerdict::Ignoring { reported: 0 });

@@ -1,0 +1,134 @@
+//! [`SimulatorCore`]: the simulator node in place of the motor bridge: the bridge's own intake
+//! ([`Intake`]: decoding, sources by rank, deadman, e-stop) and drive mapping, then the plant.
+
+use omni_mecanum::drive::DriveOutput;
+use omni_mecanum::robot::RobotConfig;
+use omni_mecanum::{GateError, Heard, Intake, SafetyGate};
+use omni_protocol::{BridgeStatus, Header, LinkStatus, Pose2, PoseEstimate, Twist2, WheelState};
+
+use crate::{Plant, PlantConfig};
+
+/// The name the simulator reports in `state/bridge`.
+pub const NODE: &str = "simulator";
+
+/// One simulator step's reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimStep {
+    /// What the bridge would report for the duties applied from the step's start: the duties
+    /// and their nominal omegas (`robot.toml`'s model, what the estimator believes). Header left
+    /// default: the shell's publisher stamps it.
+    pub wheels: WheelState,
+    /// The true pose at the step's end, with the true world twist.
+    pub truth: PoseEstimate,
+}
+
+/// The simulator node's core: intake + drive mapping (as the bridge) + plant.
+#[derive(Debug, Clone)]
+pub struct SimulatorCore {
+    intake: Intake,
+    plant: Plant,
+    /// What the wheels were told at the previous [`SimulatorCore::advance`] (real-time use).
+    applied: DriveOutput,
+    /// Cumulative wheel angles of the duties applied, rad (what the bridge reports).
+    angle_rad: [f64; 4],
+}
+
+impl SimulatorCore {
+    pub fn new(robot: &RobotConfig, plant: &PlantConfig, initial: Pose2) -> Self {
+        let gate = SafetyGate::new(robot.drive_model(), robot.safety, &robot.sources);
+        Self {
+            intake: Intake::new(gate),
+            plant: Plant::new(robot, plant, initial),
+            applied: DriveOutput::STOP,
+            angle_rad: [0.0; 4],
+        }
+    }
+
+    /// A raw sample from `omni/<robot>/cmd/**`: the bridge's intake, byte for byte.
+    pub fn on_sample(&mut self, topic: &str, encoding: &str, payload: &[u8], now_s: f64) -> Heard {
+        self.intake.on_sample(topic, encoding, payload, now_s)
+    }
+
+    /// A body twist from `source` received at `now_s`. A refused twist (non-finite, absurd)
+    /// zeroes the wheels, exactly as on the bridge.
+    pub fn on_twist(&mut self, source: &str, twist: Twist2, now_s: f64) -> Result<(), GateError> {
+        self.intake.gate_mut().on_twist(source, twist, now_s)
+    }
+
+    /// Engages the e-stop (latches); whether it was not latched.
+    pub fn engage(&mut self, reason: &str) -> bool {
+        self.intake.gate_mut().engage(reason)
+    }
+
+    /// Releases the e-stop; whether it was latched.
+    pub fn release(&mut self) -> bool {
+        self.intake.gate_mut().release()
+    }
+
+    /// The `state/bridge` status the simulator publishes in the bridge's place.
+    pub fn status(&self) -> BridgeStatus {
+        self.intake.status(NODE, LinkStatus::Simulated).bounded()
+    }
+
+    fn wheels(&self, out: &DriveOutput) -> WheelState {
+        WheelState {
+            header: Header::default(),
+            omega: out.omega,
+            duty: out.duty,
+            angle_rad: self.angle_rad,
+        }
+    }
+
+    fn turn(&mut self, omega: [f64; 4], dt_s: f64) {
+        for (a, w) in self.angle_rad.iter_mut().zip(omega) {
+            *a += w * dt_s;
+        }
+    }
+
+    /// Runs the plant from `now_s` for `dt_s` with the duties the gate allows at `now_s`.
+    pub fn step(&mut self, now_s: f64, dt_s: f64) -> SimStep {
+        let out: DriveOutput = self.intake.gate_mut().output(now_s);
+        let wheels = self.wheels(&out);
+        self.plant.step(out.duty, dt_s);
+        self.turn(out.omega, dt_s);
+        SimStep {
+            wheels,
+            truth: PoseEstimate {
+                header: Header::default(),
+                pose: self.plant.pose(),
+                twist: self.plant.world_twist(),
+            },
+        }
+    }
+
+    /// Real time, where the coming interval is not known in advance (the simulator node): runs
+    /// the plant over the `elapsed_s` that has passed since the previous call with the duties
+    /// applied then, then applies the duties the gate allows at `now_s`, held until the next
+    /// call. The wheel state (stamped now by the shell) and the truth are both at `now_s`, so
+    /// an estimator integrating between stamps follows the plant exactly.
+    pub fn advance(&mut self, now_s: f64, elapsed_s: f64) -> SimStep {
+        self.plant.step(self.applied.duty, elapsed_s);
+        self.turn(self.applied.omega, elapsed_s);
+        self.applied = self.intake.gate_mut().output(now_s);
+        SimStep {
+            wheels: self.wheels(&self.applied),
+            truth: PoseEstimate {
+                header: Header::default(),
+                pose: self.plant.pose(),
+                twist: self.plant.world_twist(),
+            },
+        }
+    }
+
+    pub fn gate(&self) -> &SafetyGate {
+        self.intake.gate()
+    }
+
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    pub fn plant_mut(&mut self) -> &mut Plant {
+        &mut self.plant
+    }
+}
