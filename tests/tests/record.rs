@@ -222,7 +222,7 @@ fn record_writes_json_with_schemas_and_every_published_message() {
         let schema = m.channel.schema.as_ref().expect("json channels have a schema");
         assert_eq!(schema.encoding, "jsonschema");
         assert!(
-            zenoh_encoding.ends_with(&format!("{}/1", schema.name)),
+            zenoh_encoding.contains(&format!(";{}/", schema.name)),
             "{zenoh_encoding} vs {}",
             schema.name
         );
@@ -666,18 +666,24 @@ fn replay_into_a_fresh_estimator_reproduces_the_poses() {
         let mut wheel_pub = Sender::<WheelState>::new(&node, Topic::StateWheels).await;
         // 100 Hz, a robot's pace.
         let mut tick = tokio::time::interval(Duration::from_millis(10));
+        // The wheels' angles, as a bridge keeps them: each omega held for 10 ms.
+        let mut angle_rad = [0.0f64; 4];
         for i in 0..n {
             tick.tick().await;
             let t = i as f64 * 0.05;
             let (v, w) = (6.0 + 3.0 * t.sin(), 3.0 * (0.5 * t).cos());
+            let omega = [v - w, v + w, v - w * 0.5, v + w * 0.5];
             wheel_pub
                 .put(WheelState {
                     header: Header::default(),
-                    omega: [v - w, v + w, v - w * 0.5, v + w * 0.5],
+                    omega,
                     duty: [20, 21, 22, 23],
-                    angle_rad: [t, -t, 2.0 * t, 0.0],
+                    angle_rad,
                 })
                 .await;
+            for (a, w) in angle_rad.iter_mut().zip(omega) {
+                *a += w * 0.01;
+            }
         }
         eventually("every wheel state recorded", WAIT, || {
             count_on(&stream(&first).0, &wheels_key) as u64 >= n

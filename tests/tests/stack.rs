@@ -215,7 +215,7 @@ async fn two_robots_on_one_router_do_not_hear_each_other() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_undecodable_twist_is_counted_and_dropped_and_nothing_moves() {
+async fn an_undecodable_twist_is_refused_as_on_the_bridge_and_nothing_moves() {
     let mut stack = Stack::new("garbage");
     stack.node("simulator", &[]);
     let node = Node::start("watch", &stack.client_args()).await.unwrap();
@@ -241,10 +241,21 @@ async fn an_undecodable_twist_is_counted_and_dropped_and_nothing_moves() {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     let sim = stack.proc("simulator").unwrap();
-    until("the simulator to log the dropped samples", Duration::from_secs(5), || {
-        sim.log().contains("dropped undecodable sample")
+    until("the simulator to log the refused samples", Duration::from_secs(5), || {
+        sim.log().contains("command refused")
     })
     .await;
+    // Counted in state/bridge, as the bridge counts them: the same intake.
+    let mut status = node.latest::<omni_protocol::BridgeStatus>().await.unwrap();
+    until("state/bridge to count the 60 refusals", Duration::from_secs(5), || {
+        status.peek().is_some_and(|s| s.msg.refused >= 60)
+    })
+    .await;
+    let status = status.take_new().unwrap().msg;
+    assert_eq!(
+        (status.node.as_str(), status.link),
+        ("simulator", omni_protocol::LinkStatus::Simulated)
+    );
     tokio::time::sleep(Duration::from_millis(200)).await;
     assert!(sim.is_running());
     let p = truth.take_new().expect("the simulator keeps publishing").msg.pose;

@@ -42,7 +42,14 @@ impl Heard {
     pub fn log_line(&self) -> Option<(bool, String)> {
         match self {
             Heard::Command | Heard::NotACommand => None,
-            Heard::Refused(e) => Some((true, format!("command refused: {e}"))),
+            Heard::Refused(
+                e @ (GateError::UnknownSource { .. }
+                | GateError::EStopped(_)
+                | GateError::CalibrationNotAllowed),
+            ) => Some((true, format!("command refused: {e}"))),
+            Heard::Refused(e) => {
+                Some((true, format!("command refused, its source now commands zero: {e}")))
+            }
             Heard::Engaged { first: false, .. } => None,
             Heard::Engaged { reason, undecodable: None, .. } => {
                 Some((true, format!("E-STOP engaged ({reason}): motors zeroed until released")))

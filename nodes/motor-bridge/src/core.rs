@@ -191,8 +191,9 @@ pub struct BridgeCore {
     last_publish_s: f64,
     version_idx: u8,
     odometer: Odometer,
-    /// The gate's state at the last wheel state published.
+    /// The gate's state at the last wheel state published, and whether its duties were zero.
     published_state: GateState,
+    published_parked: bool,
     status: StatusPacer,
     link_error: Option<String>,
     firmware: Option<String>,
@@ -221,6 +222,7 @@ impl BridgeCore {
             version_idx: 0,
             odometer: Odometer { angle_rad: [0.0; 4], at_s: now_s, omega: [0.0; 4] },
             published_state: GateState::Idle,
+            published_parked: true,
             status: StatusPacer::new(StatusPacer::PERIOD_S),
             link_error: None,
             firmware: None,
@@ -411,13 +413,15 @@ impl BridgeCore {
         // At a fixed rate, and at once when the gate's state changes (e-stop, deadman) or the
         // wheels start from parked.
         let state = self.gate_state();
-        let started = step.write.as_ref().is_some_and(|u| u.report.duty != [0; 4])
-            && now_s - self.last_publish_s > self.config.state_period_s;
+        let started =
+            self.published_parked && step.write.as_ref().is_some_and(|u| u.report.duty != [0; 4]);
         if state != self.published_state
             || started
             || now_s >= self.last_publish_s + self.state_period_s()
         {
-            step.publish = Some(self.report_at(now_s));
+            let report = self.report_at(now_s);
+            self.published_parked = report.duty == [0; 4];
+            step.publish = Some(report);
             self.last_publish_s = now_s;
             self.published_state = state;
         }

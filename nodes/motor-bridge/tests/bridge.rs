@@ -169,9 +169,10 @@ impl Zenoh {
         self.twist.send_replace(twist);
     }
 
-    /// Puts raw bytes with an encoding on the robot's `cmd/twist`.
+    /// Puts raw bytes with an encoding on the robot's `cmd/twist/teleop`.
     fn put_raw_twist(&self, bytes: Vec<u8>, encoding: &'static str) {
-        let key = self.node().robot().key(TwistCmd::TOPIC).to_string();
+        let teleop = omni_protocol::SourceName::new("teleop").unwrap();
+        let key = self.node().robot().source_key(TwistCmd::TOPIC, &teleop).to_string();
         self.rt.block_on(async {
             self.node().session().put(key, bytes).encoding(encoding).await.unwrap();
         });
@@ -300,7 +301,7 @@ fn estop_latches_until_released() {
         TIMEOUT,
     );
     assert_eq!(code, Some(1), "{err}");
-    assert!(err.contains("NOT delivered"), "{err}");
+    assert!(err.contains("NOT known to be engaged"), "{err}");
 }
 
 #[test]
@@ -382,7 +383,7 @@ fn garbage_on_cmd_twist_gives_nothing_but_zeros() {
         std::thread::sleep(Duration::from_millis(20));
     }
     eventually("the bridge to log the bad samples", TIMEOUT, || {
-        rig.bridge().log().contains("motors zeroed")
+        rig.bridge().log().contains("command refused")
     });
     let records = rig.emu().records();
     assert!(records.len() > 4, "the keepalive went on");
