@@ -221,6 +221,10 @@ pub fn spawn_command(name: &str, mut cmd: Command, env: &[(&str, &str)]) -> Proc
         .stdout(file)
         .stderr(err)
         .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()))
+        // Bridges keep their e-stop latch under here (one directory per robot name), never in
+        // the home of whoever runs the tests.
+        .env("XDG_STATE_HOME", dir.join("state"))
+        .env_remove("STATE_DIRECTORY")
         .env_remove(omni_runtime::session::USER_ENV)
         .env_remove(omni_runtime::session::CREDENTIALS_ENV);
     for (k, v) in env {
@@ -235,6 +239,8 @@ pub fn run(args: &[&str], timeout: Duration) -> (Option<i32>, String, String) {
     let mut child = Command::new(omni_bin())
         .args(args)
         .current_dir(workspace())
+        .env("XDG_STATE_HOME", workspace().join("target").join("omni-tests").join("state"))
+        .env_remove("STATE_DIRECTORY")
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())

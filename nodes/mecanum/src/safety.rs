@@ -110,7 +110,7 @@ impl SafetyGate {
                 refused: false,
             })
             .collect();
-        slots.sort_by(|a, b| b.priority.cmp(&a.priority));
+        slots.sort_by_key(|s| std::cmp::Reverse(s.priority));
         Self {
             model,
             safety,

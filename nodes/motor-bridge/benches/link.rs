@@ -104,6 +104,8 @@ fn child() -> anyhow::Result<()> {
             robot: RobotConfig::seed(),
             config: BridgeConfig { settle_s: 0.0, max_queued_s, ..BridgeConfig::default() },
             allow_calibration: false,
+            state_dir: std::env::temp_dir()
+                .join(format!("omni-bench-bridge-{}", std::process::id())),
         };
         omni_motor_bridge::shell::run(&node, setup).await?;
         node.close("bench").await;

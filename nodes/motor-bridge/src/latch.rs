@@ -81,7 +81,7 @@ impl LatchStore {
     }
 
     /// A clean exit: the next start is latched only if the latch is on.
-    pub fn clean_exit(self) -> io::Result<()> {
+    pub fn clean_exit(&self) -> io::Result<()> {
         fs::remove_file(self.path(RUNNING_FILE))?;
         sync_dir(&self.dir)
     }

@@ -9,10 +9,14 @@
 //! * [`core`]: the bridge's decisions (what to write, when, what to publish) on a clock it is
 //!   given: no I/O; its configuration and link model in `config`.
 //! * [`serial`]: the port, its timer and reader threads, zeros on shutdown and on panic.
-//! * [`shell`]: the Zenoh side: commands in, `state/wheels` out.
+//! * [`shell`]: the Zenoh side: commands in, `state/wheels` and `state/bridge` out.
+//! * [`latch`]: the e-stop latch and the unclean-exit marker on disk.
+//! * [`fault`]: faults only tests can inject (debug builds), to prove the ways out zero.
 
 mod config;
 pub mod core;
+pub mod fault;
+pub mod latch;
 pub mod serial;
 pub mod shell;
 

@@ -189,6 +189,11 @@ impl SerialBridge {
         self.input(|core, _| core.release(), received).unwrap_or(false)
     }
 
+    /// Whether the wheels are told to turn now.
+    pub fn moving(&self) -> bool {
+        self.shared.lock().core.report().duty != [0; 4]
+    }
+
     /// Whether the e-stop is latched.
     pub fn estop(&self) -> Option<String> {
         self.shared.lock().core.gate().estop().map(str::to_owned)
@@ -255,6 +260,23 @@ impl SerialBridge {
             let _ = t.join();
         }
     }
+}
+
+/// `omni motor-bridge --zero-and-exit`: opens the port (exclusively, as the bridge does),
+/// writes zero to all four motors twice and waits until the bytes are on the wire. systemd's
+/// `ExecStopPost=` runs it after the bridge is gone however it went (SIGKILL and the OOM
+/// killer included), so the board never keeps the last duties of a dead bridge.
+pub fn write_zeros(
+    path: &Path,
+    baud: u32,
+    model: &omni_mecanum::DriveModel,
+) -> std::io::Result<()> {
+    let zeros = wire::motor_update(&model.motor_commands([0; 4]));
+    let mut port =
+        serialport::new(path.to_string_lossy(), baud).timeout(IO_TIMEOUT).open_native()?;
+    port.write_all(&[zeros.as_slice(), zeros.as_slice()].concat())?;
+    // tcdrain: returns once the bytes have left.
+    port.flush()
 }
 
 impl Drop for SerialBridge {

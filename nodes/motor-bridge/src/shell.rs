@@ -7,15 +7,18 @@
 
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use anyhow::{Context, Result};
-use omni_mecanum::{RobotConfig, SafetyGate};
+use anyhow::{Context, Result, bail};
+use omni_mecanum::{Heard, RobotConfig, SafetyGate};
 use omni_protocol::{BridgeStatus, Header, WheelState};
 use omni_runtime::{Node, RateLimit};
-use tracing::info;
+use tracing::{info, warn};
 
 use crate::core::{BridgeConfig, BridgeCore, WheelReport};
+use crate::fault::{self, Fault};
+use crate::latch::LatchStore;
 use crate::serial::{self, Report, SerialBridge};
 
 /// Everything the bridge node needs besides its Zenoh node.
@@ -27,6 +30,8 @@ pub struct BridgeSetup {
     pub config: BridgeConfig,
     /// Accept `cmd/wheel_duty` (calibration sweeps drive one wheel at a raw duty).
     pub allow_calibration: bool,
+    /// Where the e-stop latch and the unclean-exit marker live ([`LatchStore`]).
+    pub state_dir: PathBuf,
 }
 
 /// Refused or undecodable commands are logged at most this often (with a count of the rest).
@@ -36,6 +41,13 @@ const WARN_EVERY: Duration = Duration::from_secs(2);
 /// error, panic) the motors get zeros.
 pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
     serial::install_panic_hook();
+    let fault = fault::from_env();
+    if let Some(fault) = fault {
+        warn!(?fault, "fault injection armed ({}): tests only", fault::ENV);
+    }
+    // The latch comes back from disk before anything can move: a restart never clears it.
+    let (store, latched) =
+        LatchStore::open(&setup.state_dir).context("the e-stop latch cannot be kept")?;
     let clock = *node.clock();
     let wheels = node.publisher::<WheelState>().await?;
     let statuses = node.publisher::<BridgeStatus>().await?;
@@ -44,7 +56,14 @@ pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
     let (tx, mut reports) = tokio::sync::mpsc::unbounded_channel::<(Report, u64)>();
     let gate = SafetyGate::new(setup.robot.drive_model(), setup.robot.safety, &setup.robot.sources)
         .allow_calibration(setup.allow_calibration);
-    let core = BridgeCore::new(gate, setup.config, clock.now_s());
+    let mut core = BridgeCore::new(gate, setup.config, clock.now_s());
+    if let Some(why) = &latched {
+        core.engage(why);
+        warn!(
+            "starting with the E-STOP LATCHED: {why}; motors stay at zero until \
+             `omni estop --release`"
+        );
+    }
     let bridge = Arc::new(
         SerialBridge::start(
             core,
@@ -67,19 +86,26 @@ pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
         keepalive_s = ?setup.config.keepalive_s,
         settle_s = setup.config.settle_s,
         allow_calibration = setup.allow_calibration,
+        state_dir = %store.dir().display(),
         "motor bridge serving"
     );
+    let store = Arc::new(store);
 
     let prefix = format!("omni/{}/", node.robot());
     let _commands = {
-        let bridge = bridge.clone();
+        let (bridge, store) = (bridge.clone(), store.clone());
         let floods = RateLimit::new(WARN_EVERY);
         node.subscribe_raw(&format!("{prefix}cmd/**"), move |sample| {
             let topic = sample.key().strip_prefix(&prefix).unwrap_or_default();
             let encoding = sample.encoding().to_string();
-            if let Some(heard) = bridge.sample(topic, &encoding, &sample.payload(), sample.received)
-            {
-                omni_runtime::log_limited(heard.log_line(), heard.floods(), &floods);
+            let Some(heard) = bridge.sample(topic, &encoding, &sample.payload(), sample.received)
+            else {
+                return;
+            };
+            omni_runtime::log_limited(heard.log_line(), heard.floods(), &floods);
+            persist(&store, &heard);
+            if fault == Some(Fault::PanicOnCommand) && bridge.moving() {
+                panic!("injected fault: panic in the command callback");
             }
         })
         .await?
@@ -87,11 +113,18 @@ pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
 
     let shutdown = omni_runtime::shutdown_signal();
     tokio::pin!(shutdown);
+    let fail_publish = AtomicBool::new(fault == Some(Fault::PublishFails));
     let why = loop {
         tokio::select! {
             why = &mut shutdown => break why,
             report = reports.recv() => {
                 let Some((report, stamp_ns)) = report else { break "bridge stopped" };
+                if matches!(&report, Report::Wheels(r) if r.duty != [0; 4])
+                    && fail_publish.swap(false, Ordering::Relaxed)
+                {
+                    // The error path a lost session takes: out through `?`, zeros on drop.
+                    bail!("injected fault: publishing state/wheels failed");
+                }
                 publish(&wheels, &statuses, report, stamp_ns).await?;
             }
         }
@@ -101,7 +134,25 @@ pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
     while let Ok((report, stamp_ns)) = reports.try_recv() {
         let _ = publish(&wheels, &statuses, report, stamp_ns).await;
     }
+    // Only here is the exit clean: an error or a panic leaves the marker, and the next start
+    // is latched.
+    store.clean_exit().context("cannot remove the running marker")?;
     Ok(())
+}
+
+/// Keeps the latch on disk in step with the gate's.
+fn persist(store: &LatchStore, heard: &Heard) {
+    let result = match heard {
+        Heard::Engaged { reason, first: true, .. } => store.save(Some(reason)),
+        Heard::Released { was_latched: true, .. } => store.save(None),
+        _ => return,
+    };
+    if let Err(e) = result {
+        warn!(
+            dir = %store.dir().display(),
+            "cannot record the e-stop latch on disk ({e}): a restart would not know it"
+        );
+    }
 }
 
 async fn publish(

@@ -63,6 +63,22 @@ impl RateLimit {
     }
 }
 
+/// Logs `line` (`(is_warning, text)`; `None`: nothing), through `limit` when it is of a kind
+/// that `floods` (with a count of the lines suppressed since the last one).
+pub fn log_limited(line: Option<(bool, String)>, floods: bool, limit: &RateLimit) {
+    let Some((warning, line)) = line else { return };
+    let suppressed = match (floods, floods.then(|| limit.check()).flatten()) {
+        (false, _) => 0,
+        (true, Some(n)) => n,
+        (true, None) => return,
+    };
+    if warning {
+        tracing::warn!(suppressed, "{line}");
+    } else {
+        tracing::info!("{line}");
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -77,21 +93,5 @@ mod tests {
         assert_eq!(limit.check_at(t0 + Duration::from_secs(2)), Some(2));
         limit.reset();
         assert_eq!(limit.check_at(t0 + Duration::from_millis(2001)), Some(0));
-    }
-}
-
-/// Logs `line` (`(is_warning, text)`; `None`: nothing), through `limit` when it is of a kind
-/// that `floods` (with a count of the lines suppressed since the last one).
-pub fn log_limited(line: Option<(bool, String)>, floods: bool, limit: &RateLimit) {
-    let Some((warning, line)) = line else { return };
-    let suppressed = match (floods, floods.then(|| limit.check()).flatten()) {
-        (false, _) => 0,
-        (true, Some(n)) => n,
-        (true, None) => return,
-    };
-    if warning {
-        tracing::warn!(suppressed, "{line}");
-    } else {
-        tracing::info!("{line}");
     }
 }

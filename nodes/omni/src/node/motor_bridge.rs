@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use omni_motor_bridge::{BridgeConfig, BridgeSetup};
 use omni_runtime::{CommonArgs, Node};
 
@@ -30,9 +30,22 @@ pub struct Args {
     /// Repeat the current duties this often even if unchanged, milliseconds (0: never).
     #[arg(long, default_value_t = 100, value_name = "MS")]
     pub keepalive_ms: u64,
-    /// Publish state/wheels at least this often when nothing is written, milliseconds.
-    #[arg(long, default_value_t = 50, value_name = "MS")]
+    /// Publish state/wheels this often while the wheels turn, milliseconds (the pose and
+    /// control loop follow this rate; the wheel angles in it account for every write).
+    #[arg(long, default_value_t = 20, value_name = "MS")]
     pub state_period_ms: u64,
+    /// ... and this often while parked, milliseconds.
+    #[arg(long, default_value_t = 200, value_name = "MS")]
+    pub idle_state_period_ms: u64,
+    /// Where the e-stop latch and the unclean-exit marker are kept (one directory per robot
+    /// name inside). Default: systemd's $STATE_DIRECTORY, else $XDG_STATE_HOME/omni, else
+    /// ~/.local/state/omni.
+    #[arg(long, value_name = "DIR")]
+    pub state_dir: Option<PathBuf>,
+    /// Write zero to all four motors and exit (systemd's ExecStopPost=: even after a SIGKILL
+    /// the board is left at zero). Needs no Zenoh.
+    #[arg(long)]
+    pub zero_and_exit: bool,
     /// Accept cmd/wheel_duty (raw duties for one wheel, for `omni calibrate` sweeps).
     #[arg(long)]
     pub allow_calibration: bool,
@@ -55,23 +68,50 @@ impl Args {
                 self.keepalive_ms
             )));
         }
-        if !(1..=1_000).contains(&self.state_period_ms) {
-            return Err(BadInput(format!(
-                "--state-period-ms {}: must be 1..=1000",
-                self.state_period_ms
-            )));
+        for (flag, ms) in [
+            ("--state-period-ms", self.state_period_ms),
+            ("--idle-state-period-ms", self.idle_state_period_ms),
+        ] {
+            if !(1..=1_000).contains(&ms) {
+                return Err(BadInput(format!("{flag} {ms}: must be 1..=1000")));
+            }
         }
         Ok(BridgeConfig {
             settle_s: self.settle_s,
             keepalive_s: (self.keepalive_ms > 0).then(|| self.keepalive_ms as f64 / 1000.0),
             state_period_s: self.state_period_ms as f64 / 1000.0,
+            idle_state_period_s: self.idle_state_period_ms as f64 / 1000.0,
             ..BridgeConfig::with_baud(self.baud)
         })
     }
 }
 
+/// The state directory of this robot's bridge: `--state-dir`, else systemd's
+/// `$STATE_DIRECTORY`, else `$XDG_STATE_HOME/omni`, else `~/.local/state/omni`; then
+/// `motor-bridge-<robot>` inside, so that two robots (or two tests) never share a latch.
+pub fn state_dir(args: &Args) -> Result<PathBuf, BadInput> {
+    let env = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty()).map(PathBuf::from);
+    let base = args
+        .state_dir
+        .clone()
+        .or_else(|| env("STATE_DIRECTORY"))
+        .or_else(|| env("XDG_STATE_HOME").map(|d| d.join("omni")))
+        .or_else(|| env("HOME").map(|h| h.join(".local/state/omni")))
+        .ok_or_else(|| {
+            BadInput("no state directory: give --state-dir (HOME is not set)".to_owned())
+        })?;
+    Ok(base.join(format!("motor-bridge-{}", args.common.robot)))
+}
+
 pub fn run(args: Args) -> Result<()> {
     omni_runtime::logging::init();
+    if args.zero_and_exit {
+        let robot = configs::robot(args.robot_config.as_deref())?;
+        omni_motor_bridge::serial::write_zeros(&args.port, args.baud, &robot.drive_model())
+            .with_context(|| format!("cannot zero the motors on {}", args.port.display()))?;
+        println!("motors zeroed on {}", args.port.display());
+        return Ok(());
+    }
     // Before any thread starts, so that all of them inherit it.
     let nice = omni_megapi::realtime::BRIDGE_NICE;
     match omni_megapi::realtime::set_nice(nice) {
@@ -86,6 +126,7 @@ pub fn run(args: Args) -> Result<()> {
         robot,
         config: args.bridge_config()?,
         allow_calibration: args.allow_calibration,
+        state_dir: state_dir(&args)?,
     };
     omni_runtime::block_on(async move {
         let node = Node::start("motor-bridge", &args.common).await?;
