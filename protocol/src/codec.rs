@@ -98,7 +98,8 @@ macro_rules! message {
 }
 
 message!(Goal, "omni.Goal", 1, Topic::PlanGoal, Goal::check);
-message!(GoalStatus, "omni.GoalStatus", 1, Topic::PlanStatus, GoalStatus::check);
+// Version 2: `Hold::Overridden`.
+message!(GoalStatus, "omni.GoalStatus", 2, Topic::PlanStatus, GoalStatus::check);
 message!(TwistCmd, "omni.TwistCmd", 1, Topic::CmdTwist, TwistCmd::check);
 // Version 2: the engage key only engages (release has its own key and type).
 message!(EStop, "omni.EStop", 2, Topic::CmdEStop, EStop::check);

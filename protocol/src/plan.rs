@@ -72,6 +72,9 @@ pub enum Hold {
     StalePose,
     /// An e-stop is engaged.
     EStop,
+    /// A higher-priority command source (a person at `omni teleop`) is in control; the goal is
+    /// kept and resumed when it falls silent. (GoalStatus version 2.)
+    Overridden,
 }
 
 /// `plan/status`: the controller's report on the goal with `id`.

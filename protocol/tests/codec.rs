@@ -35,9 +35,11 @@ proptest! {
 
     #[test]
     fn goal_status_round_trips(h in header(), id in any::<u32>(), state in 0..3usize,
-                               hold in prop::option::of(0..4usize), d in finite(), e in finite()) {
+                               hold in prop::option::of(0..5usize), d in finite(), e in finite()) {
         let state = [GoalState::Active, GoalState::Reached, GoalState::Aborted][state];
-        let hold = hold.map(|i| [Hold::NoGoal, Hold::NoPose, Hold::StalePose, Hold::EStop][i]);
+        let hold = hold.map(|i| {
+            [Hold::NoGoal, Hold::NoPose, Hold::StalePose, Hold::EStop, Hold::Overridden][i]
+        });
         round_trip(GoalStatus { header: h, id, state, hold, distance: d, heading_error: e });
     }
 

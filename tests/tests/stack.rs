@@ -3,6 +3,8 @@
 //! every path.
 
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use omni_protocol::{
@@ -260,5 +262,85 @@ async fn an_undecodable_twist_is_refused_as_on_the_bridge_and_nothing_moves() {
     assert!(sim.is_running());
     let p = truth.take_new().expect("the simulator keeps publishing").msg.pose;
     assert_eq!((p.x, p.y, p.theta), (0.0, 0.0, 0.0), "garbage moved the robot: {p:?}");
+    node.close("test").await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn teleop_takes_over_mid_course_and_the_controller_resumes_without_a_jump() {
+    let mut stack = Stack::new("override");
+    for sub in ["simulator", "estimator", "controller"] {
+        stack.node(sub, &[]);
+    }
+    stack.node("planner", &["--course", COURSE, "--wait-for", "simulator,estimator,controller"]);
+    let node = Node::start("watch", &stack.client_args()).await.unwrap();
+    let mut watch = Watcher::new(&node).await;
+    let mut bridge = node.latest::<omni_protocol::BridgeStatus>().await.unwrap();
+    // Every controller twist, with whether teleop was in control when it came.
+    let teleop_on = Arc::new(AtomicBool::new(false));
+    let controller_twists = Arc::new(Mutex::new(Vec::<(bool, Twist2)>::new()));
+    let _sub = {
+        let (on, log) = (teleop_on.clone(), controller_twists.clone());
+        node.subscribe_raw(&format!("omni/{}/cmd/twist/controller", stack.robot), move |s| {
+            if let Ok(t) = omni_protocol::decode::<TwistCmd>(&s.payload()) {
+                log.lock().unwrap().push((on.load(Ordering::SeqCst), t.twist));
+            }
+        })
+        .await
+        .unwrap()
+    };
+    until("the first goal reached", Duration::from_secs(30), || {
+        watch.poll();
+        !watch.reached.is_empty()
+    })
+    .await;
+    // A person takes over for a second: `omni drive` speaks as teleop, above the controller.
+    let mut drive = omni_tests::spawn(
+        "drive",
+        &[
+            &["drive", "--vy", "0.05", "--duration", "1.0"][..],
+            &stack.common_args().iter().map(String::as_str).collect::<Vec<_>>(),
+        ]
+        .concat(),
+        &[],
+    );
+    until("state/bridge to obey teleop", Duration::from_secs(10), || {
+        bridge.peek().is_some_and(|s| s.msg.source.as_deref() == Some("teleop"))
+    })
+    .await;
+    until("the controller to hold as overridden", Duration::from_secs(5), || {
+        watch.poll();
+        watch.last.is_some_and(|s| s.hold == Some(omni_protocol::Hold::Overridden))
+    })
+    .await;
+    // From here until teleop falls silent (its last zeros, then its 0.3 s timeout) the
+    // controller must send nothing but zeros.
+    teleop_on.store(true, Ordering::SeqCst);
+    assert!(
+        drive.wait_exit(Duration::from_secs(10)).is_some_and(|s| s.success()),
+        "{}",
+        drive.log()
+    );
+    teleop_on.store(false, Ordering::SeqCst);
+    until("control back with the controller", Duration::from_secs(5), || {
+        bridge.peek().is_some_and(|s| s.msg.source.as_deref() == Some("controller"))
+    })
+    .await;
+    let planner = stack.proc("planner").unwrap();
+    let status = planner.wait_exit(Duration::from_secs(60)).expect("the course finished");
+    assert!(status.success(), "planner: {status}\n{}", planner.log());
+    watch.poll();
+    assert_eq!(
+        watch.reached.len(),
+        3,
+        "every goal reached after the override: {:?}",
+        watch.reached
+    );
+    // While overridden the controller sent zeros; after, it started again from rest.
+    let twists = controller_twists.lock().unwrap().clone();
+    let held: Vec<&Twist2> = twists.iter().filter(|(on, _)| *on).map(|(_, t)| t).collect();
+    assert!(!held.is_empty() && held.iter().all(|t| t.is_zero()), "{held:?}");
+    let end_of_hold = twists.iter().rposition(|(on, _)| *on).unwrap();
+    let first = twists[end_of_hold + 1..].iter().map(|(_, t)| t).find(|t| !t.is_zero()).unwrap();
+    assert!(first.vx.hypot(first.vy) < 0.05, "resumed with a jump: {first:?}");
     node.close("test").await;
 }

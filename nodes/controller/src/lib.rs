@@ -94,7 +94,9 @@ pub const SOURCE: &str = "controller";
 use std::f64::consts::TAU;
 
 use omni_mecanum::{frames, wrap_angle};
-use omni_protocol::{Goal, GoalState, GoalStatus, Header, Hold, Pose2, PoseEstimate, Twist2};
+use omni_protocol::{
+    BridgeStatus, Goal, GoalState, GoalStatus, Header, Hold, Pose2, PoseEstimate, Twist2,
+};
 pub use params::{Arrival, ControllerParams, Deadband, Gains, Limits, Rates};
 
 /// One step's result.
@@ -118,6 +120,8 @@ pub struct Controller {
     /// The seed's heading: continuous, normalised to [-2pi, 2pi] (only with `wrap_angles` off).
     seed_theta: Option<f64>,
     estop: bool,
+    /// The bridge obeys a higher-priority source than this controller.
+    overridden: bool,
     /// The world-frame velocity output last step (the acceleration limiter's memory).
     last_world: Twist2,
     last_step_s: Option<f64>,
@@ -134,6 +138,7 @@ impl Controller {
             pose: None,
             seed_theta: None,
             estop: false,
+            overridden: false,
             last_world: Twist2::ZERO,
             last_step_s: None,
         }
@@ -183,6 +188,19 @@ impl Controller {
         self.estop = engaged;
     }
 
+    /// What the bridge (or simulator) says on `state/bridge`: its latch is the e-stop's truth
+    /// (a bridge restarted latched says so only here), and while it obeys another source
+    /// (`teleop`) this controller holds at zero, keeping its goal. When control comes back the
+    /// course resumes from where the robot is, from zero speed (the acceleration limit ramps
+    /// it up): no jump.
+    /// Returns whether that changed what the controller does.
+    pub fn on_bridge_status(&mut self, status: &BridgeStatus) -> bool {
+        let before = (self.estop, self.overridden);
+        self.estop = status.estop.is_some();
+        self.overridden = status.source.as_deref().is_some_and(|s| s != SOURCE);
+        before != (self.estop, self.overridden)
+    }
+
     /// The twist to command at local time `now_s`, and the status to report.
     pub fn step(&mut self, now_s: f64) -> ControllerOutput {
         let h = match self.last_step_s {
@@ -213,6 +231,9 @@ impl Controller {
                 self.state = GoalState::Aborted;
             }
             return self.stop(report(self.state, Some(Hold::EStop)));
+        }
+        if self.overridden {
+            return self.stop(report(GoalState::Active, Some(Hold::Overridden)));
         }
         let Some((pose, received_s)) = self.pose else {
             return self.stop(report(GoalState::Active, Some(Hold::NoPose)));

@@ -1,15 +1,17 @@
 //! The controller's Zenoh shell.
 //!
 //! It steps the core on every new pose (so a pose reaches the wheels in well under a
-//! millisecond), on every goal and e-stop message, and at least once per `dt_s` without one
-//! while driving (so a stale pose is noticed and the twist goes to zero). Each step publishes the twist and the
-//! status. On shutdown it publishes one zero twist.
+//! millisecond: the loop runs at the pose rate, which follows the bridge's wheel-state rate),
+//! on every goal, e-stop and `state/bridge` message, and at least once per `dt_s` without one
+//! while driving (so a stale pose is noticed and the twist goes to zero). Each step publishes
+//! the twist (as source `controller`) and the status. On shutdown it publishes one zero twist.
 
 use std::time::Duration;
 
 use anyhow::Result;
 use omni_protocol::{
-    EStop, EStopRelease, Goal, GoalStatus, Header, PoseEstimate, SourceName, Twist2, TwistCmd,
+    BridgeStatus, EStop, EStopRelease, Goal, GoalStatus, Header, PoseEstimate, SourceName, Twist2,
+    TwistCmd,
 };
 use omni_runtime::Node;
 use tokio::time::Instant;
@@ -28,6 +30,7 @@ pub async fn run(node: &Node, params: ControllerParams) -> Result<()> {
     let mut poses = node.latest::<PoseEstimate>().await?;
     let mut estops = node.subscriber::<EStop>().await?;
     let mut releases = node.subscriber::<EStopRelease>().await?;
+    let mut bridge = node.latest::<BridgeStatus>().await?;
     let twists = node.source_publisher::<TwistCmd>(&SourceName::new(SOURCE)?).await?;
     let statuses = node.publisher::<GoalStatus>().await?;
     let clock = *node.clock();
@@ -43,6 +46,13 @@ pub async fn run(node: &Node, params: ControllerParams) -> Result<()> {
             Some(pose) = poses.changed() => controller.on_pose(&pose.msg, clock.at_s(pose.received)),
             Some(_) = estops.recv() => controller.on_estop(true),
             Some(_) = releases.recv() => controller.on_estop(false),
+            Some(status) = bridge.changed() => {
+                // The periodic status (2 Hz) changes nothing most of the time: the loop runs
+                // at the pose rate, not faster.
+                if !controller.on_bridge_status(&status.msg) {
+                    continue;
+                }
+            }
             () = tokio::time::sleep_until(next_tick) => {}
         }
         let out = controller.step(clock.now_s());

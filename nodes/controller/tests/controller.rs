@@ -5,7 +5,9 @@ use std::path::Path;
 
 use omni_controller::{Controller, ControllerOutput, ControllerParams};
 use omni_mecanum::config::{load, parse};
-use omni_protocol::{Goal, GoalState, Header, Hold, Pose2, PoseEstimate, Tolerance, Twist2};
+use omni_protocol::{
+    BridgeStatus, Goal, GoalState, Header, Hold, LinkStatus, Pose2, PoseEstimate, Tolerance, Twist2,
+};
 
 fn params(name: &str) -> ControllerParams {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/controller").join(name);
@@ -116,6 +118,69 @@ fn holds_output_exactly_zero_and_say_why() {
         c.on_pose(&pose(0.0, 0.0, 0.0), 0.3);
         assert!(!c.step(0.3).twist.is_zero(), "a fresh pose resumes");
     }
+}
+
+fn bridge(source: Option<&str>, estop: Option<&str>) -> BridgeStatus {
+    BridgeStatus {
+        header: Header::default(),
+        node: "simulator".into(),
+        estop: estop.map(str::to_owned),
+        deadman: false,
+        source: source.map(str::to_owned),
+        link: LinkStatus::Simulated,
+        link_error: None,
+        firmware: None,
+        updates_per_s: 0.0,
+        refused: 0,
+        last_refusal: None,
+    }
+}
+
+#[test]
+fn a_higher_source_holds_the_controller_and_the_course_resumes_without_a_jump() {
+    let p = params("default.toml");
+    let a = p.accel.expect("the default has an acceleration limit");
+    let mut c = Controller::new(p);
+    c.on_goal(&goal(1, 1.0, 0.0, 0.0, SEED_TOL));
+    let mut t = 0.0;
+    let mut last = Twist2::ZERO;
+    // Driving at full speed for a second.
+    for _ in 0..50 {
+        c.on_bridge_status(&bridge(Some("controller"), None));
+        c.on_pose(&pose(0.0, 0.0, 0.0), t);
+        last = c.step(t).twist;
+        t += 0.02;
+    }
+    assert!(last.vx > 0.2, "{last:?}");
+    // teleop takes over: zero, goal kept (Active, held as Overridden), not aborted.
+    c.on_bridge_status(&bridge(Some("teleop"), None));
+    for _ in 0..10 {
+        c.on_pose(&pose(0.3, 0.2, 0.5), t);
+        let out = c.step(t);
+        assert!(out.twist.is_zero());
+        assert_eq!(
+            (out.status.id, out.status.state, out.status.hold),
+            (1, GoalState::Active, Some(Hold::Overridden))
+        );
+        t += 0.02;
+    }
+    // Back to the controller: from zero, at most the acceleration limit per step.
+    c.on_bridge_status(&bridge(Some("controller"), None));
+    let mut prev = Twist2::ZERO;
+    for _ in 0..30 {
+        c.on_pose(&pose(0.3, 0.2, 0.5), t);
+        let out = c.step(t);
+        assert_eq!((out.status.state, out.status.hold), (GoalState::Active, None));
+        let dv = (out.twist.vx - prev.vx).hypot(out.twist.vy - prev.vy);
+        assert!(dv <= a.linear_m_s2 * 0.02 + 1e-9, "a jump of {dv} m/s in one step");
+        prev = out.twist;
+        t += 0.02;
+    }
+    assert!(prev.vx.hypot(prev.vy) > 0.2, "the course resumed: {prev:?}");
+    // A bridge that reports a latch holds the controller like an e-stop.
+    c.on_bridge_status(&bridge(None, Some("restarted after a crash")));
+    c.on_pose(&pose(0.3, 0.2, 0.5), t);
+    assert_eq!(c.step(t).status.hold, Some(Hold::EStop));
 }
 
 #[test]

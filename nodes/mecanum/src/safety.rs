@@ -229,8 +229,11 @@ impl SafetyGate {
         self.current
     }
 
-    /// The source obeyed at the last [`SafetyGate::output`].
+    /// The source obeyed at the last [`SafetyGate::output`]; none while e-stopped.
     pub fn obeyed_source(&self) -> Option<&str> {
+        if self.estop.is_some() {
+            return None;
+        }
         self.obeyed.map(|i| self.slots[i].name.as_str())
     }
 

@@ -415,14 +415,15 @@ impl BridgeCore {
         let state = self.gate_state();
         let started =
             self.published_parked && step.write.as_ref().is_some_and(|u| u.report.duty != [0; 4]);
-        if state != self.published_state
-            || started
-            || now_s >= self.last_publish_s + self.state_period_s()
-        {
+        let due_s = self.last_publish_s + self.state_period_s();
+        if state != self.published_state || started || now_s >= due_s {
             let report = self.report_at(now_s);
             self.published_parked = report.duty == [0; 4];
             step.publish = Some(report);
-            self.last_publish_s = now_s;
+            // On the rate's grid (a timer that wakes a little late does not slow the rate),
+            // unless this one came off it.
+            let on_grid = now_s >= due_s && now_s - due_s < self.state_period_s();
+            self.last_publish_s = if on_grid { due_s } else { now_s };
             self.published_state = state;
         }
         let status = self.status(now_s);
