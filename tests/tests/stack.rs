@@ -274,7 +274,7 @@ async fn teleop_takes_over_mid_course_and_the_controller_resumes_without_a_jump(
     stack.node("planner", &["--course", COURSE, "--wait-for", "simulator,estimator,controller"]);
     let node = Node::start("watch", &stack.client_args()).await.unwrap();
     let mut watch = Watcher::new(&node).await;
-    let mut bridge = node.latest::<omni_protocol::BridgeStatus>().await.unwrap();
+    let bridge = node.latest::<omni_protocol::BridgeStatus>().await.unwrap();
     // Every controller twist, with whether teleop was in control when it came.
     let teleop_on = Arc::new(AtomicBool::new(false));
     let controller_twists = Arc::new(Mutex::new(Vec::<(bool, Twist2)>::new()));
