@@ -19,7 +19,9 @@ fn twist(vx: f64, vy: f64, wz: f64) -> (Vec<u8>, &'static str) {
 }
 
 /// (time, topic, payload, encoding, the wheels must be stopped after it).
-fn table() -> Vec<(f64, &'static str, Vec<u8>, &'static str, Option<bool>)> {
+type Row = (f64, &'static str, Vec<u8>, &'static str, Option<bool>);
+
+fn table() -> Vec<Row> {
     let (fwd, enc) = twist(0.2, 0.0, 0.0);
     let (left, _) = twist(0.0, 0.2, 0.0);
     let (absurd, _) = twist(9.0, 0.0, 0.0);
@@ -62,8 +64,17 @@ fn table() -> Vec<(f64, &'static str, Vec<u8>, &'static str, Option<bool>)> {
     ]
 }
 
-fn gist(s: &BridgeStatus) -> (Option<String>, bool, Option<String>, u64, Option<String>) {
-    (s.estop.clone(), s.deadman, s.source.clone(), s.refused, s.last_refusal.clone())
+/// What `state/bridge` says about the intake (the link's part differs by design).
+fn gist(s: &BridgeStatus) -> BridgeStatus {
+    BridgeStatus {
+        node: String::new(),
+        link: omni_protocol::LinkStatus::Closed,
+        link_error: None,
+        firmware: None,
+        updates_per_s: 0.0,
+        header: Header::default(),
+        ..s.clone()
+    }
 }
 
 #[test]
