@@ -40,6 +40,11 @@ pub struct Estimator {
     rebaselines: u64,
 }
 
+/// What wheel `i` turned between the held angles and `wheels`, rad.
+fn wheel_sample_delta(wheels: &WheelState, held: &[f64; 4], i: usize) -> f64 {
+    wheels.angle_rad[i] - held[i]
+}
+
 impl Estimator {
     /// Intervals longer than this are not integrated (see the module docs), seconds.
     pub const DEFAULT_MAX_INTERVAL_S: f64 = 1.0;
@@ -81,10 +86,8 @@ impl Estimator {
         match self.stamp_s {
             Some(t) if !restarted && finite && self.integrable(stamp_s - t) => {
                 let turned: [f64; 4] =
-                    std::array::from_fn(|i| wheels.angle_rad[i] - self.angle_rad[i]);
-                // The displacement as a constant body twist over one unit of time: the same
-                // arc as spreading it over the interval.
-                self.pose = integrate_body_twist(self.pose, self.geometry.forward(turned), 1.0);
+                    std::array::from_fn(|i| wheel_sample_delta(wheels, &self.angle_rad, i));
+                self.pose = self.moved(turned, wheels.omega, stamp_s - t);
             }
             None => {}
             Some(_) => self.rebaselines += 1,
@@ -101,6 +104,35 @@ impl Estimator {
             self.body = Twist2::ZERO;
         }
         self.estimate()
+    }
+
+    /// The pose after the wheels turned `turned` over `dt_s`, starting at the held omegas and
+    /// ending at `omega_end`. When the angles say the duties changed once in between (the
+    /// usual case: the bridge writes about once per sample), the switch time is recovered
+    /// from them and the two pieces are integrated exactly; otherwise the displacement is one
+    /// arc spread evenly over the interval.
+    fn moved(&self, turned: [f64; 4], omega_end: [f64; 4], dt_s: f64) -> Pose2 {
+        let (w0, w1) = (self.omega, omega_end);
+        let (mut num, mut den) = (0.0, 0.0);
+        for i in 0..4 {
+            // turned = w0 a + w1 (dt - a)  =>  (turned - w1 dt) = (w0 - w1) a
+            num += (turned[i] - w1[i] * dt_s) * (w0[i] - w1[i]);
+            den += (w0[i] - w1[i]).powi(2);
+        }
+        if dt_s > 0.0 && den > 1e-12 {
+            let a = (num / den).clamp(0.0, dt_s);
+            let fits = (0..4).all(|i| {
+                let model = w0[i] * a + w1[i] * (dt_s - a);
+                (model - turned[i]).abs() <= 1e-6 + 1e-3 * turned[i].abs()
+            });
+            if fits {
+                let p = integrate_body_twist(self.pose, self.geometry.forward(w0), a);
+                return integrate_body_twist(p, self.geometry.forward(w1), dt_s - a);
+            }
+        }
+        // The displacement as a constant body twist over one unit of time: the same arc as
+        // spreading it over the interval.
+        integrate_body_twist(self.pose, self.geometry.forward(turned), 1.0)
     }
 
     fn integrable(&self, dt: f64) -> bool {

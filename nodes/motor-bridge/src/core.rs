@@ -56,6 +56,8 @@ struct Odometer {
     angle_rad: [f64; 4],
     at_s: f64,
     omega: [f64; 4],
+    /// The omegas before the last [`Odometer::hold`].
+    previous: [f64; 4],
 }
 
 impl Odometer {
@@ -68,7 +70,19 @@ impl Odometer {
     fn hold(&mut self, now_s: f64, omega: [f64; 4]) {
         self.angle_rad = self.at(now_s);
         self.at_s = self.at_s.max(now_s);
+        self.previous = self.omega;
         self.omega = omega;
+    }
+
+    /// The last change took effect at `done_s`, not when it was decided: until then the
+    /// wheels kept the previous omegas.
+    fn retime(&mut self, done_s: f64) {
+        if done_s > self.at_s {
+            for (a, w) in self.angle_rad.iter_mut().zip(self.previous) {
+                *a += w * (done_s - self.at_s);
+            }
+            self.at_s = done_s;
+        }
     }
 }
 
@@ -220,7 +234,12 @@ impl BridgeCore {
             last_write_s: f64::NEG_INFINITY,
             last_publish_s: f64::NEG_INFINITY,
             version_idx: 0,
-            odometer: Odometer { angle_rad: [0.0; 4], at_s: now_s, omega: [0.0; 4] },
+            odometer: Odometer {
+                angle_rad: [0.0; 4],
+                at_s: now_s,
+                omega: [0.0; 4],
+                previous: [0.0; 4],
+            },
             published_state: GateState::Idle,
             published_parked: true,
             status: StatusPacer::new(StatusPacer::PERIOD_S),
@@ -433,6 +452,13 @@ impl BridgeCore {
             self.status_window_start_s = now_s;
         }
         step
+    }
+
+    /// The write [`BridgeCore::step`] asked for returned at `now_s`: the duties took effect
+    /// then, not when the step decided them (a thread preempted between the two would
+    /// otherwise shift the wheel angles by the time it waited).
+    pub fn on_write_done(&mut self, now_s: f64) {
+        self.odometer.retime(now_s);
     }
 
     /// Whether the kernel's transmit queue is worth asking about before a [`BridgeCore::step`]

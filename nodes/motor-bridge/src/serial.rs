@@ -331,6 +331,7 @@ fn service(shared: &Arc<Shared>, inner: &mut Inner) {
             match zeros::guarded_write(&mut open.port, &update.bytes) {
                 Ok(()) => {
                     // The bytes are on their way: now the bookkeeping.
+                    inner.core.on_write_done(shared.clock.now_s());
                     if let Ok(q) = open.port.bytes_to_write() {
                         inner.core.observe_kernel_queue(shared.clock.now_s(), q as usize);
                     }
