@@ -1,6 +1,11 @@
 //! Opening the port (and the reader thread of each opened port), and losing it.
 
+mod classic;
+#[cfg(test)]
+mod tests;
+
 use std::io::Read;
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
@@ -11,19 +16,16 @@ use super::{IO_TIMEOUT, Inner, OpenPort, Shared, zeros};
 use crate::core::LinkState;
 use omni_megapi::wire::{self, BoardEvent, ReplyParser, Value};
 
-/// Opens the port (exclusively: `serialport` takes `TIOCEXCL` and a `flock`), tells the core,
-/// and starts its reader.
+/// Opens the port (exclusively: `TIOCEXCL` and a `flock`), tells the core, and starts its
+/// reader.
 pub(super) fn open(shared: &Arc<Shared>, inner: &mut Inner, now_s: f64) {
     let path = shared.path.to_string_lossy();
-    let opened = serialport::new(path.as_ref(), shared.baud)
-        .timeout(IO_TIMEOUT)
-        .open_native()
-        .and_then(|port| {
-            // Whatever the previous session left unread is stale.
-            port.clear(ClearBuffer::Input)?;
-            let reader = port.try_clone_native()?;
-            Ok((port, reader))
-        });
+    let opened = open_exclusive(&shared.path, shared.baud, IO_TIMEOUT).and_then(|port| {
+        // Whatever the previous session left unread is stale.
+        port.clear(ClearBuffer::Input)?;
+        let reader = port.try_clone_native()?;
+        Ok((port, reader))
+    });
     match opened {
         Ok((port, reader)) => {
             inner.generation += 1;
@@ -56,6 +58,30 @@ pub(super) fn open(shared: &Arc<Shared>, inner: &mut Inner, now_s: f64) {
             }
         }
     }
+}
+
+/// Opens `path` raw 8N1 at `baud` for this process alone, with `serialport`; where the kernel
+/// lacks the termios2 ioctls that it uses (qemu-user: ENOSYS), the same exclusive open with
+/// classic termios ([`classic`]).
+fn open_exclusive(
+    path: &Path,
+    baud: u32,
+    timeout: std::time::Duration,
+) -> serialport::Result<TTYPort> {
+    let path_str = path.to_string_lossy();
+    let error = match serialport::new(path_str.as_ref(), baud).timeout(timeout).open_native() {
+        Ok(port) => return Ok(port),
+        // ENOSYS comes back as Unknown (serialport maps few errnos): look closer.
+        Err(e) if e.kind() == serialport::ErrorKind::Unknown => e,
+        Err(e) => return Err(e),
+    };
+    let locked = classic::open_exclusive(path)?;
+    if !locked.lacks_termios2() {
+        return Err(error);
+    }
+    let port = locked.configure(baud, timeout)?;
+    info!(port = %path_str, "no termios2 ioctls here (TCGETS2: ENOSYS, as under qemu-user): opened with classic termios");
+    Ok(port)
 }
 
 /// The port went away: close it, tell the core (which retries), publish what the board was

@@ -33,6 +33,10 @@ pub struct Settings {
     /// default: $OMNI_ZENOH_USER. The password comes from $OMNI_ZENOH_CREDENTIALS. Each
     /// process names its own user with `--user` in its `args`.
     pub user: Option<String>,
+    /// The executable every process runs (with the process's `args`); default: the launcher's
+    /// own `omni`. Another build of omni, or a wrapper that runs one under an emulator
+    /// (`scripts/smoke-aarch64.sh` runs every node as an aarch64 process under qemu-user).
+    pub exe: Option<String>,
 }
 
 impl Default for Settings {
@@ -44,6 +48,7 @@ impl Default for Settings {
             alive_timeout_s: 15.0,
             zenoh: None,
             user: None,
+            exe: None,
         }
     }
 }
@@ -217,6 +222,17 @@ mod tests {
                 assert!(p.args.iter().any(|a| a == "--user"), "{name}: {} has no --user", p.name);
             }
         }
+    }
+
+    #[test]
+    fn settings_exe_names_what_every_process_runs() {
+        let file: LaunchFile = config::parse(
+            "t.toml",
+            "[settings]\nexe = \"/opt/omni-aarch64\"\n[[process]]\nname = \"r\"\nargs = [\"router\"]\n",
+        )
+        .unwrap();
+        assert_eq!(file.settings.exe.as_deref(), Some("/opt/omni-aarch64"));
+        assert_eq!(Settings::default().exe, None, "default: the launcher's own omni");
     }
 
     #[test]

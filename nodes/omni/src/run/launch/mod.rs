@@ -25,6 +25,10 @@ pub struct Args {
     /// Override the endpoint of the file (the router listens there, the nodes connect there).
     #[arg(long)]
     pub endpoint: Option<String>,
+    /// Override the executable every process runs (default: this omni): another build of
+    /// omni, or a wrapper running one under an emulator.
+    #[arg(long)]
+    pub exe: Option<String>,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -35,6 +39,9 @@ pub fn run(args: Args) -> Result<()> {
     }
     if let Some(endpoint) = args.endpoint {
         file.settings.endpoint = endpoint;
+    }
+    if let Some(exe) = args.exe {
+        file.settings.exe = Some(exe);
     }
     file.validate().map_err(|e| {
         crate::BadInput(format!("{}: {}: {}", args.file.display(), e.key, e.message))

@@ -46,7 +46,10 @@ pub struct Launched {
 /// Starts every process of `file` (in order, honouring delays) and waits until the nodes are
 /// alive. `log` receives every child log line, prefixed with the process name.
 pub async fn start(file: LaunchFile, log: mpsc::UnboundedSender<String>) -> Result<Launched> {
-    let exe = std::env::current_exe().context("cannot find the omni executable")?;
+    let exe = match &file.settings.exe {
+        Some(exe) => PathBuf::from(exe),
+        None => std::env::current_exe().context("cannot find the omni executable")?,
+    };
     let (exit_tx, exits) = mpsc::unbounded_channel();
     let mut launched = Launched { file: file.clone(), procs: Vec::new(), exits };
     for (i, spec) in file.processes.iter().enumerate() {
@@ -70,9 +73,9 @@ pub async fn start(file: LaunchFile, log: mpsc::UnboundedSender<String>) -> Resu
                 Ok(())
             });
         }
-        let mut child = cmd
-            .spawn()
-            .with_context(|| format!("cannot start {}: omni {}", spec.name, args.join(" ")))?;
+        let mut child = cmd.spawn().with_context(|| {
+            format!("cannot start {}: {} {}", spec.name, exe.display(), args.join(" "))
+        })?;
         let pid = child.id().unwrap_or(0);
         info!(process = %spec.name, pid, "launched: omni {}", args.join(" "));
         let out = child
