@@ -108,7 +108,7 @@ endpoint="tcp/127.0.0.1:$port"
 watcher=$!
 trap 'kill "$watcher" 2>/dev/null || true' EXIT
 rc=0
-timeout 600 qemu-aarch64-static "$arm" launch "$launch" --robot "$robot" --endpoint "$endpoint" \
+timeout 180 qemu-aarch64-static "$arm" launch "$launch" --robot "$robot" --endpoint "$endpoint" \
   --exe "$work/omni-aarch64" >"$work/launch.log" 2>&1 || rc=$?
 kill "$watcher" 2>/dev/null || true
 log="$work/launch.log"

@@ -1,5 +1,5 @@
-//! Opening the port where the kernel has no termios2 ioctls: qemu-user before 10.x answers
-//! `TCGETS2` with ENOSYS, so `serialport`'s open fails there. The same exclusive open
+//! Opening the port where the kernel has no termios2 ioctls: qemu-user (Debian 12's 7.2)
+//! answers `TCGETS2` with ENOSYS, so `serialport`'s open fails there. The same exclusive open
 //! (`TIOCEXCL` and an exclusive `flock`, both required), with the classic termios calls
 //! (`tcsetattr`, `cfsetspeed`) for raw 8N1 at a standard baud rate.
 //!
