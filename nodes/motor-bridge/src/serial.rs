@@ -272,8 +272,7 @@ pub fn write_zeros(
     model: &omni_mecanum::DriveModel,
 ) -> std::io::Result<()> {
     let zeros = wire::motor_update(&model.motor_commands([0; 4]));
-    let mut port =
-        serialport::new(path.to_string_lossy(), baud).timeout(IO_TIMEOUT).open_native()?;
+    let mut port = port::open_exclusive(path, baud, IO_TIMEOUT)?;
     port.write_all(&[zeros.as_slice(), zeros.as_slice()].concat())?;
     // tcdrain: returns once the bytes have left.
     port.flush()

@@ -63,7 +63,7 @@ pub(super) fn open(shared: &Arc<Shared>, inner: &mut Inner, now_s: f64) {
 /// Opens `path` raw 8N1 at `baud` for this process alone, with `serialport`; where the kernel
 /// lacks the termios2 ioctls that it uses (qemu-user: ENOSYS), the same exclusive open with
 /// classic termios ([`classic`]).
-fn open_exclusive(
+pub(super) fn open_exclusive(
     path: &Path,
     baud: u32,
     timeout: std::time::Duration,
