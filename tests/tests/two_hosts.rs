@@ -193,8 +193,11 @@ impl Deployment {
             args.extend(["--endpoint".to_owned(), self.endpoint()]);
         }
         let users = self.etc.users().display().to_string();
+        // This deployment's own e-stop latch (every two-host test's robot is named "robot").
+        let state = self.etc.dir.join("state").display().to_string();
         let mut env: Vec<(&str, &str)> = env.to_vec();
         env.push((omni_runtime::session::CREDENTIALS_ENV, &users));
+        env.push(("XDG_STATE_HOME", &state));
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         let p = self.hosts.omni(host, name, &args, &env);
         self.procs.push(p);

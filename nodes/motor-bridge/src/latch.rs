@@ -21,6 +21,10 @@ pub const ESTOP_FILE: &str = "estop";
 /// The unclean-exit marker.
 pub const RUNNING_FILE: &str = "running";
 
+/// Why a bridge that finds the running marker starts latched.
+pub const UNCLEAN: &str =
+    "the previous bridge run ended without a clean stop (crash, kill -9, power loss)";
+
 /// The state directory could not be used.
 #[derive(Debug, Error)]
 #[error("e-stop state directory {dir}: {what}: {source}")]
@@ -46,23 +50,22 @@ impl LatchStore {
         fs::create_dir_all(dir).map_err(|e| err("cannot create it", e))?;
         let store = LatchStore { dir: dir.to_owned() };
         let latched = match fs::read_to_string(store.path(ESTOP_FILE)) {
-            Ok(reason) => Some(format!("latched before the restart: {}", reason.trim())),
+            Ok(reason) => Some(reason.trim().to_owned()),
             Err(e) if e.kind() == io::ErrorKind::NotFound => None,
             // Unreadable: fail safe, as if latched.
             Err(e) => Some(format!("the latch file cannot be read ({e}): latched to be safe")),
         };
-        let unclean = store.path(RUNNING_FILE).exists().then(|| {
-            "the previous bridge run ended without a clean stop (crash, kill -9, power loss)"
-                .to_owned()
-        });
+        let unclean = store.path(RUNNING_FILE).exists();
         let why = match (latched, unclean) {
-            (Some(l), Some(u)) => Some(format!("{u}; {l}")),
-            (l, u) => l.or(u),
+            (Some(l), _) => Some(format!("latched before the restart: {l}")),
+            (None, true) => {
+                let why = UNCLEAN.to_owned();
+                // Keep it latched across another restart until someone releases it.
+                store.save(Some(&why)).map_err(|e| err("cannot write the latch", e))?;
+                Some(why)
+            }
+            (None, false) => None,
         };
-        if let Some(why) = &why {
-            // Keep it latched across another restart until someone releases it.
-            store.save(Some(why)).map_err(|e| err("cannot write the latch", e))?;
-        }
         store
             .write(RUNNING_FILE, &std::process::id().to_string())
             .map_err(|e| err("cannot write the running marker", e))?;
@@ -152,11 +155,11 @@ mod tests {
         let (store, _) = LatchStore::open(&d).unwrap();
         drop(store); // No clean_exit: as after a panic or kill -9.
         let (store, why) = LatchStore::open(&d).unwrap();
-        assert!(why.unwrap().contains("without a clean stop"));
-        // Restarted cleanly but not released: still latched.
+        assert_eq!(why.as_deref(), Some(UNCLEAN));
+        // Restarted cleanly but not released: still latched, the first reason kept.
         store.clean_exit().unwrap();
         let (store, why) = LatchStore::open(&d).unwrap();
-        assert!(why.unwrap().contains("latched before the restart"));
+        assert_eq!(why, Some(format!("latched before the restart: {UNCLEAN}")));
         store.save(None).unwrap();
         store.clean_exit().unwrap();
         fs::remove_dir_all(&d).unwrap();
