@@ -8,8 +8,10 @@
 //!   when a test fails.
 //! * [`eventually`] polls a condition with a deadline instead of sleeping.
 //! * A child that dies of a crash signal is reported with its core's backtrace ([`crash`]).
+//! * [`terminal::Terminal`] is a pty for interactive commands ([`spawn_on_terminal`]).
 
 pub mod crash;
+pub mod terminal;
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -196,7 +198,26 @@ pub fn spawn(name: &str, args: &[&str], env: &[(&str, &str)]) -> Proc {
 /// Spawns any command (e.g. `ip netns exec NS omni ...`) as a [`Proc`]: its own process group,
 /// output in a log file under `target/omni-tests`, no stdin, and no Zenoh credentials inherited
 /// from whoever runs the tests.
-pub fn spawn_command(name: &str, mut cmd: Command, env: &[(&str, &str)]) -> Proc {
+pub fn spawn_command(name: &str, cmd: Command, env: &[(&str, &str)]) -> Proc {
+    spawn_with_stdio(name, cmd, env, None)
+}
+
+/// Spawns `omni ARGS...` like [`spawn`], but with its stdin and stdout on `terminal`'s slave
+/// side (its stderr, the logs, still goes to the log file).
+pub fn spawn_on_terminal(name: &str, args: &[&str], terminal: &terminal::Terminal) -> Proc {
+    let mut cmd = Command::new(omni_bin());
+    cmd.args(args);
+    let tty = terminal.slave();
+    let stdio = (tty.try_clone().expect("dup the pty"), tty.try_clone().expect("dup the pty"));
+    spawn_with_stdio(name, cmd, &[], Some((stdio.0.into(), stdio.1.into())))
+}
+
+fn spawn_with_stdio(
+    name: &str,
+    mut cmd: Command,
+    env: &[(&str, &str)],
+    stdio: Option<(Stdio, Stdio)>,
+) -> Proc {
     let dir = workspace().join("target").join("omni-tests");
     std::fs::create_dir_all(&dir).expect("cannot create target/omni-tests");
     static N: AtomicU32 = AtomicU32::new(0);
@@ -216,9 +237,10 @@ pub fn spawn_command(name: &str, mut cmd: Command, env: &[(&str, &str)]) -> Proc
     let err = file.try_clone().expect("cannot clone the log file");
     // Its own process group, so dropping the Proc kills everything it started.
     std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+    let (stdin, stdout) = stdio.unwrap_or_else(|| (Stdio::null(), file.into()));
     cmd.current_dir(workspace())
-        .stdin(Stdio::null())
-        .stdout(file)
+        .stdin(stdin)
+        .stdout(stdout)
         .stderr(err)
         .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()))
         .env_remove(omni_runtime::session::USER_ENV)

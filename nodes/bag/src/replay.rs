@@ -1,8 +1,12 @@
 //! `omni replay`'s pure part: which messages, under which keys, when, and with which payload.
 //! Two streaming passes over a recording: [`survey`] (what will be published, so errors show
 //! before a session opens and publishers are declared up front) then [`items`].
+//!
+//! Commands (`omni/<robot>/cmd/**`: twists, e-stops and their releases) are left out unless
+//! asked for ([`Selection::include_commands`]): a replay must not drive a robot by accident.
+//! The survey counts what it left out, per key, so the command line can say so.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 
 use omni_protocol::RobotName;
 
@@ -24,12 +28,26 @@ pub struct Selection<'a> {
     pub keep: &'a dyn Fn(&str) -> bool,
     /// Publish under this robot instead of the recorded one.
     pub robot: Option<&'a RobotName>,
+    /// Replay commands (`cmd/**`) too.
+    pub include_commands: bool,
+}
+
+/// Whether a recorded key is a command to a robot: `omni/<robot>/cmd/**`.
+pub fn is_command(key: &str) -> bool {
+    key.strip_prefix("omni/")
+        .and_then(|rest| rest.split_once('/'))
+        .is_some_and(|(_, topic)| topic == "cmd" || topic.starts_with("cmd/"))
 }
 
 impl Selection<'_> {
+    /// A command left out because commands were not asked for (after `keep`).
+    fn skips_command(&self, key: &str) -> bool {
+        !self.include_commands && (self.keep)(key) && is_command(key)
+    }
+
     /// `None` for a message not selected; the item (at time 0) or why it cannot be replayed.
     fn item(&self, m: &RecordedMessage) -> Option<Result<ReplayItem, String>> {
-        if !(self.keep)(m.key()) {
+        if !(self.keep)(m.key()) || self.skips_command(m.key()) {
             return None;
         }
         let key = remap_key(m.key(), self.robot);
@@ -55,6 +73,8 @@ pub struct Survey {
     pub skipped: u64,
     /// Why, for the first [`SKIPPED_KEPT`] of them.
     pub skipped_why: Vec<String>,
+    /// Commands left out (no [`Selection::include_commands`]): count per recorded key.
+    pub commands_skipped: BTreeMap<String, u64>,
 }
 
 /// The first pass: counts, time span and publishers of what `selection` keeps.
@@ -62,6 +82,10 @@ pub fn survey(messages: impl Iterator<Item = RecordedMessage>, selection: &Selec
     let mut out = Survey::default();
     let (mut t0, mut t1) = (u64::MAX, 0);
     for m in messages {
+        if selection.skips_command(m.key()) {
+            *out.commands_skipped.entry(m.key().to_owned()).or_default() += 1;
+            continue;
+        }
         match selection.item(&m) {
             None => {}
             Some(Ok(ReplayItem { key, encoding, .. })) => {

@@ -33,7 +33,7 @@ fn recording() -> Vec<u8> {
 fn plans_keep_timing_payloads_and_remap_robots() {
     let bytes = recording();
     let robot = RobotName::new("b").unwrap();
-    let all = Selection { keep: &|_| true, robot: Some(&robot) };
+    let all = Selection { keep: &|_| true, robot: Some(&robot), include_commands: true };
     let s = survey(reader(&bytes), &all);
     assert_eq!(s.messages, 5);
     assert!((s.duration_s - 1.5).abs() < 1e-9);
@@ -49,11 +49,49 @@ fn plans_keep_timing_payloads_and_remap_robots() {
     assert_eq!(p[4].payload, omni_protocol::encode(&m));
     assert_eq!(p[4].encoding, TwistCmd::ENCODING);
 
-    let twist = Selection { keep: &|k| k.ends_with("/cmd/twist"), robot: None };
+    let twist =
+        Selection { keep: &|k| k.ends_with("/cmd/twist"), robot: None, include_commands: true };
     let s = survey(reader(&bytes), &twist);
     let fast: Vec<_> = items(reader(&bytes), &twist, s.t0_ns, 0.0).collect();
     assert_eq!(fast.len(), 4);
     assert!(fast.iter().all(|i| i.at_s == 0.0 && i.key == "omni/a/cmd/twist"));
+}
+
+#[test]
+fn commands_are_skipped_and_counted_per_key_unless_included() {
+    let bytes = recording();
+    let robot = RobotName::new("b").unwrap();
+    let plain = Selection { keep: &|_| true, robot: Some(&robot), include_commands: false };
+    let s = survey(reader(&bytes), &plain);
+    assert_eq!(s.messages, 1, "only omni/a/other");
+    assert_eq!(
+        s.commands_skipped.into_iter().collect::<Vec<_>>(),
+        [("omni/a/cmd/twist".into(), 4)]
+    );
+    let p: Vec<_> = items(reader(&bytes), &plain, s.t0_ns, 0.0).collect();
+    assert_eq!(p.iter().map(|i| i.key.as_str()).collect::<Vec<_>>(), ["omni/b/other"]);
+    // A --keys filter that selects only commands still skips them (and says so).
+    let twist =
+        Selection { keep: &|k| k.ends_with("/cmd/twist"), robot: None, include_commands: false };
+    let s = survey(reader(&bytes), &twist);
+    assert_eq!((s.messages, s.commands_skipped.len()), (0, 1));
+    // Keys the filter does not keep are not counted as skipped commands.
+    let other =
+        Selection { keep: &|k| k.ends_with("/other"), robot: None, include_commands: false };
+    assert!(survey(reader(&bytes), &other).commands_skipped.is_empty());
+}
+
+#[test]
+fn command_keys() {
+    use omni_bag::replay::is_command;
+    for k in
+        ["omni/r/cmd/twist/teleop", "omni/r/cmd/estop", "omni/r/cmd/estop_release", "omni/r/cmd"]
+    {
+        assert!(is_command(k), "{k}");
+    }
+    for k in ["omni/r/state/pose", "omni/cmd/x", "cmd/twist", "omni/r/command", "demo/cmd/x"] {
+        assert!(!is_command(k), "{k}");
+    }
 }
 
 #[test]

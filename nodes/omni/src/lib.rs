@@ -9,7 +9,7 @@
 //! * [`bag`]: recordings: `record`, `replay`, `info` (the format lives in `omni-bag`);
 //! * [`plot`]: trajectory pictures from recordings and CSV;
 //! * [`calibrate`]: fitting the wheel model and the geometry, and the duty sweep;
-//! * [`operate`]: commanding the robot by hand: `drive`, `estop`.
+//! * [`operate`]: commanding the robot by hand: `drive`, `estop`, `teleop`.
 
 pub mod bag;
 pub mod calibrate;

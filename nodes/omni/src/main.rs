@@ -41,6 +41,8 @@ enum Command {
     Drive(operate::drive::Args),
     /// Engage (or with --release, release) the e-stop.
     Estop(operate::estop::EstopArgs),
+    /// Keyboard teleop: hold keys to move, e = e-stop; zero 0.25 s after the last key.
+    Teleop(operate::teleop::Args),
     /// A MegaPi on a pseudo-terminal, for running the bridge without a board.
     MegapiEmulator(node::megapi_emulator::Args),
 
@@ -79,6 +81,7 @@ fn main() -> ExitCode {
         Command::Router(a) => node::run_router(a),
         Command::Drive(a) => operate::drive::run(a),
         Command::Estop(a) => operate::estop::run_estop(a),
+        Command::Teleop(a) => operate::teleop::run(a),
         Command::MegapiEmulator(a) => node::megapi_emulator::run(a),
         Command::Topics(a) => inspect::topics::run(a),
         Command::Echo(a) => inspect::echo::run(a),

@@ -3,6 +3,10 @@
 //! is streamed twice (a survey, then the replay), never held in memory; the schedule, selection
 //! and remapping are [`omni_bag::replay`].
 //!
+//! Commands (`cmd/**`) are skipped, and said so per key, unless `--include-commands`; a
+//! `--robot` whose motor bridge or simulator is alive is refused without `--yes`: recorded
+//! poses and commands fed to a live robot move it.
+//!
 //! `--speed 0` publishes as fast as Zenoh takes it. Publishers block rather than drop when the
 //! link is congested, at any speed, so a replay is lossless on the wire (a subscriber that
 //! keeps only a bounded queue may still drop on its side).
@@ -39,9 +43,17 @@ pub struct Args {
     /// expressions (omni/robot/**).
     #[arg(long, num_args = 1.., value_name = "KEY")]
     pub keys: Vec<String>,
-    /// Publish under this robot name instead of the recorded one (omni/<robot>/...).
+    /// Publish under this robot name instead of the recorded one (omni/<robot>/...). Refused
+    /// if that robot's motor bridge or simulator is alive, unless --yes.
     #[arg(long, value_parser = parse_robot)]
     pub robot: Option<RobotName>,
+    /// Replay the recorded commands too (cmd/**: twists, e-stops, e-stop releases); without
+    /// it they are skipped.
+    #[arg(long)]
+    pub include_commands: bool,
+    /// Replay into a --robot whose motor bridge or simulator is alive.
+    #[arg(long)]
+    pub yes: bool,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -75,7 +87,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let filters = key_filters(&args.keys)?;
     let keep = |key: &str| selected(&filters, key);
-    let selection = Selection { keep: &keep, robot: args.robot.as_ref() };
+    let selection = Selection {
+        keep: &keep,
+        robot: args.robot.as_ref(),
+        include_commands: args.include_commands,
+    };
     let mut reader = crate::bag::open(&args.file)?;
     let plan = survey(reader.by_ref(), &selection);
     if let Some(why) = reader.truncated() {
@@ -90,6 +106,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if plan.skipped > plan.skipped_why.len() as u64 {
         eprintln!("... and {} more skipped", plan.skipped - plan.skipped_why.len() as u64);
     }
+    for (key, n) in &plan.commands_skipped {
+        eprintln!("skipped {n} commands on {key} (--include-commands replays them)");
+    }
     if plan.messages == 0 {
         return Err(BadInput(format!(
             "{}: nothing to replay (no messages match)",
@@ -102,6 +121,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 async fn replay(args: &Args, plan: &Survey, selection: &Selection<'_>) -> anyhow::Result<()> {
     let session = live::open_session(&args.zenoh).await?;
+    if let Some(robot) = &args.robot
+        && !args.yes
+    {
+        refuse_a_live_robot(&session, robot).await?;
+    }
     let mut publishers = HashMap::new();
     for (key, encoding) in &plan.publishers {
         let qos = Qos {
@@ -175,6 +199,22 @@ async fn replay(args: &Args, plan: &Survey, selection: &Selection<'_>) -> anyhow
     // Closing drains the transmit queue: every message put above goes out.
     let _ = session.close().await;
     eprintln!("replayed {published} messages");
+    Ok(())
+}
+
+/// The nodes whose liveliness means a robot (or its simulator) obeys what it is sent.
+const DRIVERS: [&str; 2] = ["motor-bridge", "simulator"];
+
+/// An error naming the live driver of `robot`, if it has one.
+async fn refuse_a_live_robot(session: &zenoh::Session, robot: &RobotName) -> anyhow::Result<()> {
+    let alive = omni_runtime::liveliness::alive(session, robot).await?;
+    if let Some(driver) = DRIVERS.iter().find(|d| alive.contains(**d)) {
+        return Err(BadInput(format!(
+            "--robot {robot}: its {driver} is alive (omni/{robot}/alive/{driver}); a replay into \
+             it feeds a live robot recorded data. Add --yes to replay anyway"
+        ))
+        .into());
+    }
     Ok(())
 }
 

@@ -61,8 +61,8 @@ fn node_robot(args: &EstopArgs) -> &str {
 }
 
 /// Publishes the engage (or release) every [`REPEAT_EVERY`] until a `state/bridge` status
-/// shows it, at most `wait_s`.
-async fn send_until_acknowledged(
+/// shows it, at most `wait_s`. The one e-stop sender: `omni estop` and `omni teleop`'s keys.
+pub(crate) async fn send_until_acknowledged(
     node: &Node,
     engage: bool,
     reason: &str,
