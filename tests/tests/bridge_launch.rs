@@ -29,7 +29,7 @@ async fn the_emulated_launch_completes_a_short_course() {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let mut launch = spawn(
         "launch",
-        &["launch", &path.to_string_lossy(), "--robot", &robot, "--endpoint", &endpoint],
+        &["launch", &path.to_string_lossy(), "--robot", &robot, "--connect", &endpoint],
         &[],
     );
 

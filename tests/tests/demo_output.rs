@@ -23,7 +23,7 @@ fn the_demo_reports_statuses_and_nothing_it_does_not_know() {
             plot.to_str().unwrap(),
             "--robot",
             &robot,
-            "--endpoint",
+            "--connect",
             &endpoint,
         ],
         Duration::from_secs(120),

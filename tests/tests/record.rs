@@ -748,3 +748,132 @@ fn replay_into_a_fresh_estimator_reproduces_the_poses() {
     let last = recorded.values().last().unwrap().pose;
     assert!(last.x.hypot(last.y) > 0.2 && last.theta.abs() > 0.05, "{last:?}");
 }
+
+/// Records `n` poses, `n` teleop twists and two e-stops on `stack`'s robot into `path`.
+fn record_poses_and_commands(stack: &mut Stack, path: &Path, n: u64) {
+    start_recorder(stack, path, &[]);
+    let robot = stack.robot.clone();
+    rt().block_on(async {
+        let node = Node::start("test-publisher", &stack.client_args()).await.expect("session");
+        node.wait_for(&["record"], WAIT).await.expect("recorder alive");
+        let mut poses = Sender::<PoseEstimate>::new(&node, Topic::StatePose).await;
+        let mut twists = Sender::<TwistCmd>::new(&node, Topic::CmdTwist).await;
+        let mut estops = Sender::<EStop>::new(&node, Topic::CmdEStop).await;
+        for i in 0..n {
+            poses.put(pose(i)).await;
+            twists
+                .put(TwistCmd { header: Header::default(), twist: Twist2::new(0.2, 0.0, 0.0) })
+                .await;
+        }
+        for _ in 0..2 {
+            estops.put(EStop::new(Header::default(), "recorded")).await;
+        }
+        eventually("the recording", WAIT, || {
+            let m = stream(path).0;
+            count_on(&m, &format!("omni/{robot}/state/pose")) as u64 >= n
+                && count_on(&m, &format!("omni/{robot}/cmd/twist/{SOURCE}")) as u64 >= n
+                && count_on(&m, &format!("omni/{robot}/cmd/estop")) >= 2
+        });
+        node.close("done").await;
+    });
+    stop_recorder(stack);
+}
+
+/// Replays `file` into robot `into` with `extra` flags while a recorder listens there; the
+/// exit code, stderr and the messages the recorder got, per key.
+fn replay_into(
+    stack: &Stack,
+    file: &Path,
+    into: &str,
+    extra: &[&str],
+    expect_poses: u64,
+) -> (Option<i32>, String, BTreeMap<String, usize>) {
+    let out = file.with_file_name(format!("{into}.mcap"));
+    let endpoint = stack.endpoint();
+    let mut rec = omni_tests::spawn(
+        "record-replayed",
+        &["record", "-o", out.to_str().unwrap(), "--robot", into, "--connect", &endpoint],
+        &[],
+    );
+    rt().block_on(async {
+        let mut args = stack.client_args();
+        args.robot = omni_tests::RobotName::new(into).unwrap();
+        let node = Node::start("test-waiter", &args).await.expect("session");
+        node.wait_for(&["record"], WAIT).await.expect("recorder alive");
+        node.close("done").await;
+    });
+    let mut args = vec!["replay", file.to_str().unwrap(), "--speed", "0", "--robot", into];
+    args.extend_from_slice(extra);
+    args.extend(["--connect", &endpoint]);
+    let (code, _, err) = run(&args, WAIT);
+    if code == Some(0) {
+        eventually("the replayed poses", WAIT, || {
+            count_on(&stream(&out).0, &format!("omni/{into}/state/pose")) as u64 >= expect_poses
+        });
+    }
+    rec.signal(libc::SIGTERM);
+    assert!(rec.wait_exit(WAIT).is_some_and(|s| s.success()), "{}", rec.log());
+    let mut counts = BTreeMap::new();
+    for m in stream(&out).0 {
+        *counts.entry(m.channel.topic.clone()).or_default() += 1;
+    }
+    (code, err, counts)
+}
+
+/// Tools never command a robot by accident (issue 12): a replay skips `cmd/**` and says what
+/// it skipped per key, unless `--include-commands`; a `--robot` whose simulator (or bridge) is
+/// alive is refused without `--yes`.
+#[test]
+fn replay_skips_commands_unless_asked_and_refuses_a_live_robot_without_yes() {
+    let mut stack = Stack::new("replay-cmd");
+    let dir = tmp_dir("replay-cmd");
+    let file = dir.join("recorded.mcap");
+    let n = 50u64;
+    record_poses_and_commands(&mut stack, &file, n);
+    let from = stack.robot.clone();
+    let twist_key = |r: &str| format!("omni/{r}/cmd/twist/{SOURCE}");
+    let estop_key = |r: &str| format!("omni/{r}/cmd/estop");
+
+    let plain = omni_tests::unique_robot("replayed");
+    let (code, err, got) = replay_into(&stack, &file, &plain, &[], n);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains(&format!("skipped {n} commands on {}", twist_key(&from))), "{err}");
+    assert!(err.contains(&format!("skipped 2 commands on {}", estop_key(&from))), "{err}");
+    assert!(err.contains("--include-commands"), "{err}");
+    assert_eq!(got.get(&format!("omni/{plain}/state/pose")), Some(&(n as usize)), "{got:?}");
+    assert!(got.keys().all(|k| !k.contains("/cmd/")), "no command replayed: {got:?}");
+
+    let with = omni_tests::unique_robot("replayed");
+    let (code, err, got) = replay_into(&stack, &file, &with, &["--include-commands"], n);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(!err.contains("skipped"), "{err}");
+    assert_eq!(got.get(&twist_key(&with)), Some(&(n as usize)), "{got:?}");
+    assert_eq!(got.get(&estop_key(&with)), Some(&2), "{got:?}");
+
+    // A robot whose simulator is alive: refused, and nothing reaches it; --yes goes ahead.
+    let live = omni_tests::unique_robot("live");
+    let endpoint = stack.endpoint();
+    let _sim = omni_tests::spawn(
+        "simulator-live",
+        &["simulator", "--robot", &live, "--connect", &endpoint],
+        &[],
+    );
+    rt().block_on(async {
+        let mut args = stack.client_args();
+        args.robot = omni_tests::RobotName::new(&live).unwrap();
+        let node = Node::start("test-waiter", &args).await.expect("session");
+        node.wait_for(&["simulator"], WAIT).await.expect("simulator alive");
+        node.close("done").await;
+    });
+    let (code, err, got) = replay_into(&stack, &file, &live, &[], n);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains(&format!("--robot {live}")) && err.contains("simulator is alive"),
+        "{err}"
+    );
+    assert!(err.contains("--yes"), "{err}");
+    assert_eq!(got.get(&format!("omni/{live}/state/pose")), None, "nothing replayed: {got:?}");
+    let (code, err, got) = replay_into(&stack, &file, &live, &["--yes"], n);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(got.get(&format!("omni/{live}/state/pose")).is_some_and(|c| *c as u64 >= n));
+}

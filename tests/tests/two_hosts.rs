@@ -190,7 +190,7 @@ impl Deployment {
         let file = self.launch_file(file);
         let mut args = vec!["launch".to_owned(), file.display().to_string()];
         if host == Host::Laptop {
-            args.extend(["--endpoint".to_owned(), self.endpoint()]);
+            args.extend(["--connect".to_owned(), self.endpoint()]);
         }
         let users = self.etc.users().display().to_string();
         let mut env: Vec<(&str, &str)> = env.to_vec();

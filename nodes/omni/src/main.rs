@@ -50,7 +50,7 @@ enum Command {
     Topics(inspect::topics::Args),
     /// Print every sample on a key, decoded.
     Echo(inspect::echo::Args),
-    /// Rate and jitter of a key.
+    /// Rate and jitter of keys, one line per key.
     Hz(inspect::hz::Args),
     /// Record keys to an MCAP file.
     Record(bag::record::Args),

@@ -49,7 +49,7 @@ fn the_readme_config_error_is_what_omni_prints() {
     std::fs::write(&file, edited.join("\n") + "\n").unwrap();
 
     let out = Command::new(env!("CARGO_BIN_EXE_omni"))
-        .args(["simulate", "--robot"])
+        .args(["simulate", "--robot-config"])
         .arg(&file)
         .output()
         .expect("runs omni");

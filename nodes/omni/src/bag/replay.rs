@@ -225,7 +225,8 @@ mod tests {
     #[test]
     fn key_filters_match_any_robot() {
         let f = key_filters(&["twist".into()]).unwrap();
-        assert!(selected(&f, "omni/a/cmd/twist") && selected(&f, "omni/b/cmd/twist"));
+        // Twists are per source (`cmd/twist/<source>`): the alias names every source.
+        assert!(selected(&f, "omni/a/cmd/twist/teleop") && selected(&f, "omni/b/cmd/twist/x"));
         assert!(!selected(&f, "omni/a/other"));
         assert!(selected(&[], "omni/a/other"));
         let f = key_filters(&["state/*".into(), "/demo/x".into()]).unwrap();

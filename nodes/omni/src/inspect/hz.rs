@@ -1,6 +1,7 @@
-//! `omni hz KEY`: how often a key arrives, like `ros2 topic hz`: rate, mean/min/max interval
-//! and jitter (standard deviation of the interval) over the last `--window` samples, refreshed
-//! every second; plus samples lost (gaps in the header sequence numbers).
+//! `omni hz KEY...`: how often keys arrive, like `ros2 topic hz`: rate, mean/min/max interval
+//! and jitter (standard deviation of the interval) over the last `--window` seconds (the unit
+//! of `omni topics --window`), refreshed every second, one line per key; plus samples lost
+//! (gaps in the header sequence numbers).
 
 use std::collections::{BTreeMap, VecDeque};
 use std::time::{Duration, Instant};
@@ -11,11 +12,13 @@ use crate::inspect::live::{self, RawSample, SeqStreams};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// A short name (pose, wheels, twist, ...), a topic (state/pose) or a key expression.
-    pub key: String,
-    /// Statistics over the last N samples.
-    #[arg(short, long, default_value_t = 1000, value_name = "N")]
-    pub window: usize,
+    /// Short names (pose, wheels, twist, ...), topics (state/pose) or key expressions; one
+    /// line per key each second.
+    #[arg(required = true, num_args = 1.., value_name = "KEY")]
+    pub keys: Vec<String>,
+    /// Statistics over the samples of the last S seconds.
+    #[arg(short, long, default_value_t = 10.0, value_name = "S")]
+    pub window: f64,
     /// Stop after this many seconds (default: until Ctrl-C).
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
@@ -23,10 +26,13 @@ pub struct Args {
     pub common: CommonArgs,
 }
 
-/// Arrival statistics over a sliding window of the last `window` samples.
+/// The most arrivals a window keeps (bounds memory at any rate: 10 s of a 10 kHz key).
+pub const MAX_SAMPLES: usize = 100_000;
+
+/// Arrival statistics over a sliding window of the last `window_s` seconds.
 #[derive(Debug, Clone)]
 pub struct RateWindow {
-    window: usize,
+    window_s: f64,
     arrivals_s: VecDeque<f64>,
 }
 
@@ -45,17 +51,18 @@ pub struct RateStats {
 }
 
 impl RateWindow {
-    pub fn new(window: usize) -> Self {
-        let window = window.max(2);
-        Self { window, arrivals_s: VecDeque::with_capacity(window) }
+    pub fn new(window_s: f64) -> Self {
+        Self { window_s, arrivals_s: VecDeque::new() }
     }
 
-    /// One arrival at `t_s` (monotonic seconds).
+    /// One arrival at `t_s` (monotonic seconds); arrivals older than the window go.
     pub fn push(&mut self, t_s: f64) {
-        if self.arrivals_s.len() == self.window {
+        self.arrivals_s.push_back(t_s);
+        while self.arrivals_s.len() > MAX_SAMPLES
+            || self.arrivals_s.front().is_some_and(|&first| t_s - first > self.window_s)
+        {
             self.arrivals_s.pop_front();
         }
-        self.arrivals_s.push_back(t_s);
     }
 
     /// `None` until two samples have arrived.
@@ -105,7 +112,14 @@ struct KeyState {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let key = live::resolve_key(&args.key, &args.common.robot)?;
+    live::check_window(args.window)?;
+    let mut keys = Vec::new();
+    for arg in &args.keys {
+        let key = live::resolve_key(arg, &args.common.robot)?;
+        if !keys.contains(&key) {
+            keys.push(key);
+        }
+    }
     if let Some(d) = args.duration
         && !(d.is_finite() && d > 0.0)
     {
@@ -114,20 +128,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ))
         .into());
     }
-    omni_runtime::block_on(hz(args, key))?
+    omni_runtime::block_on(hz(args, keys))?
 }
 
-async fn hz(args: Args, key: String) -> anyhow::Result<()> {
+async fn hz(args: Args, patterns: Vec<String>) -> anyhow::Result<()> {
     let session = live::open_session(&args.common.zenoh).await?;
-    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(Instant, RawSample)>();
-    let subscriber = omni_runtime::Subscription::raw(&session, &key, move |sample| {
-        let _ = tx.send((sample.received, RawSample::from_runtime(&sample)));
-    })
-    .await?;
-    eprintln!("subscribed to {key}");
+    // Each sample tagged with the pattern (index) it came in on.
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(usize, Instant, RawSample)>();
+    let mut subscribers = Vec::new();
+    for (i, key) in patterns.iter().enumerate() {
+        let tx = tx.clone();
+        let sub = omni_runtime::Subscription::raw(&session, key, move |sample| {
+            let _ = tx.send((i, sample.received, RawSample::from_runtime(&sample)));
+        })
+        .await?;
+        subscribers.push(sub);
+        eprintln!("subscribed to {key}");
+    }
+    drop(tx);
     let start = Instant::now();
     let deadline = args.duration.map(|d| start + Duration::from_secs_f64(d));
-    let mut keys: BTreeMap<String, KeyState> = BTreeMap::new();
+    let mut keys: BTreeMap<(usize, String), KeyState> = BTreeMap::new();
     let mut report = tokio::time::interval_at(
         tokio::time::Instant::now() + Duration::from_secs(1),
         Duration::from_secs(1),
@@ -144,11 +165,11 @@ async fn hz(args: Args, key: String) -> anyhow::Result<()> {
     loop {
         tokio::select! {
             _ = &mut signal => break,
-            _ = &mut until => { print_report(&key, &mut keys); break }
-            _ = report.tick() => print_report(&key, &mut keys),
+            _ = &mut until => { print_report(&patterns, &mut keys); break }
+            _ = report.tick() => print_report(&patterns, &mut keys),
             got = rx.recv() => {
-                let Some((at, sample)) = got else { break };
-                let state = keys.entry(sample.key.clone()).or_insert_with(|| KeyState {
+                let Some((i, at, sample)) = got else { break };
+                let state = keys.entry((i, sample.key.clone())).or_insert_with(|| KeyState {
                     window: RateWindow::new(args.window),
                     seqs: SeqStreams::default(),
                     new_since_report: 0,
@@ -161,23 +182,28 @@ async fn hz(args: Args, key: String) -> anyhow::Result<()> {
             }
         }
     }
-    drop(subscriber);
+    drop(subscribers);
     let _ = session.close().await;
     Ok(())
 }
 
-fn print_report(pattern: &str, keys: &mut BTreeMap<String, KeyState>) {
-    if keys.is_empty() {
-        println!("{pattern}: no samples yet");
-        return;
-    }
-    for (key, state) in keys.iter_mut() {
-        if state.new_since_report == 0 {
-            println!("{key}: no new samples");
-        } else {
-            println!("{}", format_stats(key, state.window.stats(), state.seqs.lost()));
+/// One line per key seen, in the order of the patterns given; a pattern nothing matched yet
+/// gets a line too.
+fn print_report(patterns: &[String], keys: &mut BTreeMap<(usize, String), KeyState>) {
+    for (i, pattern) in patterns.iter().enumerate() {
+        let mut seen = false;
+        for ((_, key), state) in keys.range_mut((i, String::new())..(i + 1, String::new())) {
+            seen = true;
+            if state.new_since_report == 0 {
+                println!("{key}: no new samples");
+            } else {
+                println!("{}", format_stats(key, state.window.stats(), state.seqs.lost()));
+            }
+            state.new_since_report = 0;
         }
-        state.new_since_report = 0;
+        if !seen {
+            println!("{pattern}: no samples yet");
+        }
     }
 }
 
@@ -187,7 +213,8 @@ mod tests {
 
     #[test]
     fn steady_rate() {
-        let mut w = RateWindow::new(10);
+        // A 0.19 s window at 50 Hz holds the newest sample and the 9 before it.
+        let mut w = RateWindow::new(0.19);
         assert!(w.stats().is_none());
         for i in 0..100 {
             w.push(i as f64 * 0.02);
@@ -200,7 +227,7 @@ mod tests {
 
     #[test]
     fn jitter_min_max() {
-        let mut w = RateWindow::new(100);
+        let mut w = RateWindow::new(100.0);
         for t in [0.0, 0.1, 0.3, 0.4, 0.6] {
             w.push(t);
         }
@@ -211,5 +238,17 @@ mod tests {
         assert!((s.jitter_s - 0.05).abs() < 1e-9, "{s:?}");
         let line = format_stats("k", Some(s), 2);
         assert!(line.contains("6.667 Hz") && line.contains("lost 2"), "{line}");
+    }
+
+    #[test]
+    fn the_window_is_seconds_and_several_keys_parse() {
+        let mut w = RateWindow::new(1.0);
+        for i in 0..=300 {
+            w.push(f64::from(i) / 100.0);
+        }
+        assert_eq!(w.stats().unwrap().samples, 101, "the last second at 100 Hz, both ends");
+        let a = crate::parse_flags::<Args>(&["pose", "wheels", "--window", "2.5"]);
+        assert_eq!((a.keys, a.window), (vec!["pose".into(), "wheels".into()], 2.5));
+        assert!(crate::inspect::live::check_window(0.0).is_err());
     }
 }

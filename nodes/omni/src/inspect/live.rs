@@ -19,6 +19,15 @@ pub fn key_expr(arg: &str, scope: RobotScope<'_>) -> Result<KeyExpr<'static>, Ba
     })
 }
 
+/// `--window S` of `omni topics` and `omni hz`: seconds, in (0, 3600].
+pub fn check_window(window_s: f64) -> Result<(), BadInput> {
+    if window_s.is_finite() && window_s > 0.0 && window_s <= 3600.0 {
+        Ok(())
+    } else {
+        Err(BadInput(format!("--window {window_s}: must be between 0 and 3600 seconds")))
+    }
+}
+
 /// The key expression a command-line argument names for `robot` (see [`key_expr`]).
 pub fn resolve_key(arg: &str, robot: &RobotName) -> Result<String, BadInput> {
     Ok(key_expr(arg, RobotScope::One(robot))?.to_string())

@@ -16,8 +16,8 @@ pub struct Args {
     /// Every robot, not only --robot.
     #[arg(long)]
     pub all: bool,
-    /// How long to listen for keys, seconds.
-    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    /// How long to listen for keys, seconds (the unit of `omni hz --window`).
+    #[arg(short, long, default_value_t = 1.0, value_name = "S")]
     pub window: f64,
     #[command(flatten)]
     pub common: CommonArgs,
@@ -116,13 +116,7 @@ pub fn format_report(
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    if !(args.window.is_finite() && args.window > 0.0 && args.window <= 3600.0) {
-        return Err(crate::BadInput(format!(
-            "--window {}: must be between 0 and 3600 seconds",
-            args.window
-        ))
-        .into());
-    }
+    crate::inspect::live::check_window(args.window)?;
     omni_runtime::block_on(topics(args))?
 }
 

@@ -55,12 +55,12 @@ pub struct Args {
     /// Do not record.
     #[arg(long)]
     pub no_record: bool,
-    /// Robot name.
-    #[arg(long, default_value = "robot")]
-    pub robot: String,
-    /// Where the router listens (the nodes connect there).
-    #[arg(long, default_value = omni_runtime::args::DEFAULT_ROUTER)]
-    pub endpoint: String,
+    /// Robot name: every key is omni/<robot>/...
+    #[arg(long, default_value = "robot", value_parser = parse_robot)]
+    pub robot: omni_protocol::RobotName,
+    /// The router's endpoint: the demo's router listens there and every node connects there.
+    #[arg(long, default_value = omni_runtime::args::DEFAULT_ROUTER, value_name = "ENDPOINT")]
+    pub connect: String,
     /// Show every node's log lines (default: warnings and errors only).
     #[arg(long, short)]
     pub verbose: bool,
@@ -70,6 +70,10 @@ pub struct Args {
     /// Give up after this long, seconds.
     #[arg(long, default_value_t = 600.0)]
     pub timeout_s: f64,
+}
+
+fn parse_robot(s: &str) -> Result<omni_protocol::RobotName, String> {
+    omni_protocol::RobotName::new(s).map_err(|e| e.to_string())
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -83,8 +87,8 @@ pub fn run(args: Args) -> Result<()> {
     let waypoints: Vec<_> = Planner::new(&course).goals().iter().map(|g| g.0).collect();
 
     let mut file: LaunchFile = config::parse("<built-in configs/launch/sim.toml>", SIM_LAUNCH)?;
-    file.settings.robot = args.robot.clone();
-    file.settings.endpoint = args.endpoint.clone();
+    file.settings.robot = args.robot.to_string();
+    file.settings.endpoint = args.connect.clone();
     let path = |p: &PathBuf| p.display().to_string();
     if let Some(p) = &args.files.course {
         file.set_arg("planner", "--course", &path(p))?;
@@ -120,8 +124,8 @@ pub fn run(args: Args) -> Result<()> {
     }
     file.set_arg("planner", "--wait-for", WATCHER)?;
     let common = CommonArgs {
-        robot: omni_protocol::RobotName::new(&args.robot)?,
-        zenoh: ZenohArgs { connect: vec![args.endpoint.clone()], ..Default::default() },
+        robot: args.robot.clone(),
+        zenoh: ZenohArgs { connect: vec![args.connect.clone()], ..Default::default() },
     };
 
     omni_runtime::block_on(async move {

@@ -22,9 +22,9 @@ pub struct Args {
     /// Override the robot name of the file.
     #[arg(long)]
     pub robot: Option<String>,
-    /// Override the endpoint of the file (the router listens there, the nodes connect there).
-    #[arg(long)]
-    pub endpoint: Option<String>,
+    /// Override the `endpoint` of the file (the router listens there, the nodes connect there).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Option<String>,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -33,7 +33,7 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(robot) = args.robot {
         file.settings.robot = robot;
     }
-    if let Some(endpoint) = args.endpoint {
+    if let Some(endpoint) = args.connect {
         file.settings.endpoint = endpoint;
     }
     file.validate().map_err(|e| {

@@ -38,7 +38,7 @@ pub struct Args {
     pub files: StackFiles,
     /// Robot model [default: the built-in configs/robot.toml].
     #[arg(long, value_name = "FILE")]
-    pub robot: Option<PathBuf>,
+    pub robot_config: Option<PathBuf>,
     /// Lockstep period, seconds [default: the controller's dt_s].
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub dt: Option<f64>,
@@ -81,7 +81,7 @@ pub fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     let (mut controller, controller_origin): (ControllerParams, _) =
         load_with_origin(args.files.controller.as_deref(), configs::CONTROLLER)?;
     let (robot, robot_origin): (RobotConfig, _) =
-        load_with_origin(args.robot.as_deref(), configs::ROBOT)?;
+        load_with_origin(args.robot_config.as_deref(), configs::ROBOT)?;
     let (plant, plant_origin): (PlantConfig, _) =
         load_with_origin(args.files.plant.as_deref(), configs::PLANT)?;
 
