@@ -555,13 +555,7 @@ fn replay_republishes_the_exact_payloads() {
         &["record", "-o", second.to_str().unwrap(), "--robot", &other, "--connect", &endpoint],
         &[],
     );
-    rt().block_on(async {
-        let mut args = stack.client_args();
-        args.robot = omni_tests::RobotName::new(&other).unwrap();
-        let node = Node::start("test-waiter", &args).await.expect("session");
-        node.wait_for(&["record"], WAIT).await.expect("second recorder alive");
-        node.close("done").await;
-    });
+    wait_alive(&stack, &other, "record");
     let (code, _, err) = run(
         &[
             "replay",
@@ -749,6 +743,17 @@ fn replay_into_a_fresh_estimator_reproduces_the_poses() {
     assert!(last.x.hypot(last.y) > 0.2 && last.theta.abs() > 0.05, "{last:?}");
 }
 
+/// Waits until `node` of robot `robot` is alive on `stack`'s router.
+fn wait_alive(stack: &Stack, robot: &str, node: &str) {
+    rt().block_on(async {
+        let mut args = stack.client_args();
+        args.robot = omni_tests::RobotName::new(robot).unwrap();
+        let waiter = Node::start("test-waiter", &args).await.expect("session");
+        waiter.wait_for(&[node], WAIT).await.unwrap_or_else(|e| panic!("{node} alive: {e}"));
+        waiter.close("done").await;
+    });
+}
+
 /// Records `n` poses, `n` teleop twists and two e-stops on `stack`'s robot into `path`.
 fn record_poses_and_commands(stack: &mut Stack, path: &Path, n: u64) {
     start_recorder(stack, path, &[]);
@@ -795,13 +800,7 @@ fn replay_into(
         &["record", "-o", out.to_str().unwrap(), "--robot", into, "--connect", &endpoint],
         &[],
     );
-    rt().block_on(async {
-        let mut args = stack.client_args();
-        args.robot = omni_tests::RobotName::new(into).unwrap();
-        let node = Node::start("test-waiter", &args).await.expect("session");
-        node.wait_for(&["record"], WAIT).await.expect("recorder alive");
-        node.close("done").await;
-    });
+    wait_alive(stack, into, "record");
     let mut args = vec!["replay", file.to_str().unwrap(), "--speed", "0", "--robot", into];
     args.extend_from_slice(extra);
     args.extend(["--connect", &endpoint]);
@@ -858,13 +857,7 @@ fn replay_skips_commands_unless_asked_and_refuses_a_live_robot_without_yes() {
         &["simulator", "--robot", &live, "--connect", &endpoint],
         &[],
     );
-    rt().block_on(async {
-        let mut args = stack.client_args();
-        args.robot = omni_tests::RobotName::new(&live).unwrap();
-        let node = Node::start("test-waiter", &args).await.expect("session");
-        node.wait_for(&["simulator"], WAIT).await.expect("simulator alive");
-        node.close("done").await;
-    });
+    wait_alive(&stack, &live, "simulator");
     let (code, err, got) = replay_into(&stack, &file, &live, &[], n);
     assert_eq!(code, Some(2), "{err}");
     assert!(

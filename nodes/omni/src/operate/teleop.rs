@@ -156,6 +156,9 @@ async fn serve(node: &Node, mut core: Teleop) -> Result<String> {
                     .filter(|s| s.received.elapsed() < STATUS_STALE)
                     .map(|s| s.msg);
                 let line = status_line(&core, now_s(), fresh.as_ref());
+                // One screen line: a line that wraps is not overwritten by the next `\r`.
+                let width = crossterm::terminal::size().map_or(80, |(w, _)| usize::from(w.max(2)));
+                let line: String = line.chars().take(width - 1).collect();
                 show(&format!("\r{line}\x1b[K"));
             }
             input = rx.recv() => {
