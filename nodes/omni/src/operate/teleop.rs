@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, Result};
 use omni_protocol::{BridgeStatus, Header, SourceName, Twist2, TwistCmd};
-use omni_runtime::{CommonArgs, Node, Publisher};
+use omni_runtime::{CommonArgs, Latest, Node, Publisher};
 use tokio::sync::mpsc;
 
 use self::core::{Action, HELP, KeyDecoder, RATE_HZ, Teleop, status_line};
@@ -124,11 +124,12 @@ fn show(text: &str) {
     let _ = out.flush();
 }
 
-/// Runs until a quit key, a stop signal or the loss of the terminal; says which.
-async fn serve(node: &Node, mut core: Teleop) -> Result<String> {
+/// Runs until a quit key, a stop signal or the loss of the terminal (says which) or an error,
+/// and sends zeros on the way out in every case.
+async fn serve(node: &Node, core: Teleop) -> Result<String> {
     let twists = node.source_publisher::<TwistCmd>(&SourceName::new(TELEOP)?).await?;
     let statuses = node.latest::<BridgeStatus>().await?;
-    let (tx, mut rx) = mpsc::channel(64);
+    let (tx, rx) = mpsc::channel(64);
     std::thread::Builder::new()
         .name("teleop-terminal".into())
         .spawn(move || read_terminal(tx))
@@ -136,7 +137,26 @@ async fn serve(node: &Node, mut core: Teleop) -> Result<String> {
     show(&format!("omni teleop on {} as source {TELEOP}\r\n", twists.key()));
     show(&HELP.replace('\n', "\r\n"));
     show("\r\n");
+    let result = key_loop(node, core, &twists, &statuses, rx).await;
+    for _ in 0..FINAL_ZEROS {
+        let sent = put(&twists, Twist2::ZERO).await;
+        // After an error, still try every zero; report the first error.
+        if result.is_ok() {
+            sent?;
+        }
+        tokio::time::sleep(FINAL_ZERO_GAP).await;
+    }
+    result
+}
 
+/// The key loop: twists on every tick while the core says so, keys as they come.
+async fn key_loop(
+    node: &Node,
+    mut core: Teleop,
+    twists: &Publisher<TwistCmd>,
+    statuses: &Latest<BridgeStatus>,
+    mut rx: mpsc::Receiver<Input>,
+) -> Result<String> {
     let start = Instant::now();
     let now_s = || start.elapsed().as_secs_f64();
     let mut decoder = KeyDecoder::default();
@@ -149,7 +169,7 @@ async fn serve(node: &Node, mut core: Teleop) -> Result<String> {
             why = &mut shutdown => break why.to_string(),
             _ = ticker.tick() => {
                 if let Some(twist) = core.tick(now_s()) {
-                    put(&twists, twist).await?;
+                    put(twists, twist).await?;
                 }
                 let fresh = statuses
                     .peek()
@@ -171,10 +191,10 @@ async fn serve(node: &Node, mut core: Teleop) -> Result<String> {
                 for key in decoder.feed(&bytes) {
                     match core.on_key(key, now_s()) {
                         None => {}
-                        Some(Action::StopNow) => put(&twists, Twist2::ZERO).await?,
+                        Some(Action::StopNow) => put(twists, Twist2::ZERO).await?,
                         Some(Action::Quit) => quit = true,
                         Some(Action::EStop) => {
-                            put(&twists, Twist2::ZERO).await?;
+                            put(twists, Twist2::ZERO).await?;
                             core.note = estop(node, true).await;
                         }
                         Some(Action::Release) => core.note = estop(node, false).await,
@@ -186,10 +206,6 @@ async fn serve(node: &Node, mut core: Teleop) -> Result<String> {
             }
         }
     };
-    for _ in 0..FINAL_ZEROS {
-        put(&twists, Twist2::ZERO).await?;
-        tokio::time::sleep(FINAL_ZERO_GAP).await;
-    }
     Ok(why)
 }
 
