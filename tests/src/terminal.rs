@@ -20,18 +20,20 @@ pub struct Terminal {
 }
 
 impl Terminal {
-    /// Opens a pty pair (both ends close-on-exec; the child gets the slave through its stdio).
+    /// Opens a pty pair of 80 x 24 characters (both ends close-on-exec; the child gets the
+    /// slave through its stdio).
     pub fn open() -> Terminal {
         let (mut master_fd, mut slave_fd) = (-1, -1);
-        // SAFETY: openpty writes two descriptors through valid pointers; name, termios and
-        // window size are optional (null).
+        let size = libc::winsize { ws_row: 24, ws_col: 80, ws_xpixel: 0, ws_ypixel: 0 };
+        // SAFETY: openpty writes two descriptors through valid pointers and reads the window
+        // size it is given; name and termios are optional (null).
         let r = unsafe {
             libc::openpty(
                 &mut master_fd,
                 &mut slave_fd,
                 std::ptr::null_mut(),
                 std::ptr::null(),
-                std::ptr::null(),
+                &size,
             )
         };
         assert_eq!(r, 0, "openpty: {}", std::io::Error::last_os_error());

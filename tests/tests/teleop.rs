@@ -64,7 +64,7 @@ impl Rig {
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         let proc = spawn_on_terminal("teleop", &args, &term);
         until("teleop shows the simulator's state/bridge", Duration::from_secs(20), || {
-            term.screen().contains("link simulated (simulator)")
+            term.screen().contains("link simulated")
         })
         .await;
         assert!(!term.is_cooked(), "teleop runs the terminal in raw mode");

@@ -176,9 +176,11 @@ async fn key_loop(
                     .filter(|s| s.received.elapsed() < STATUS_STALE)
                     .map(|s| s.msg);
                 let line = status_line(&core, now_s(), fresh.as_ref());
-                // One screen line: a line that wraps is not overwritten by the next `\r`.
-                let width = crossterm::terminal::size().map_or(80, |(w, _)| usize::from(w.max(2)));
-                let line: String = line.chars().take(width - 1).collect();
+                // One screen line: a line that wraps is not overwritten by the next `\r`. A
+                // terminal that tells no width (0) gets the whole line.
+                let width = crossterm::terminal::size().map_or(0, |(w, _)| usize::from(w));
+                let fits = if width > 1 { width - 1 } else { usize::MAX };
+                let line: String = line.chars().take(fits).collect();
                 show(&format!("\r{line}\x1b[K"));
             }
             input = rx.recv() => {
@@ -195,9 +197,13 @@ async fn key_loop(
                         Some(Action::Quit) => quit = true,
                         Some(Action::EStop) => {
                             put(twists, Twist2::ZERO).await?;
-                            core.note = estop(node, true).await;
+                            let said = estop(node, true).await;
+                            core.note(said, now_s());
                         }
-                        Some(Action::Release) => core.note = estop(node, false).await,
+                        Some(Action::Release) => {
+                            let said = estop(node, false).await;
+                            core.note(said, now_s());
+                        }
                     }
                 }
                 if quit {

@@ -17,6 +17,10 @@ pub const HOLD_S: f64 = 0.2;
 pub const STOP_ZEROS: u32 = 3;
 /// Each speed-up or slow-down key scales both speeds by this factor.
 pub const SPEED_STEP: f64 = 1.1;
+/// How long a note (an e-stop acknowledged, a release cancelled) stays on the status line, s.
+pub const NOTE_S: f64 = 5.0;
+/// The most of an e-stop reason the status line shows, characters.
+const REASON_CHARS: usize = 40;
 
 /// A key as the terminal sent it (in raw mode).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -157,8 +161,8 @@ pub struct Teleop {
     held: Option<(Motion, f64)>,
     zeros_left: u32,
     confirming_release: bool,
-    /// The last thing worth telling the person (shown on the status line).
-    pub note: String,
+    /// The last thing worth telling the person and when, s (on the status line for [`NOTE_S`]).
+    note: Option<(String, f64)>,
 }
 
 impl Teleop {
@@ -173,8 +177,13 @@ impl Teleop {
             held: None,
             zeros_left: 0,
             confirming_release: false,
-            note: String::new(),
+            note: None,
         }
+    }
+
+    /// Shows `text` on the status line from `now_s` for [`NOTE_S`].
+    pub fn note(&mut self, text: impl Into<String>, now_s: f64) {
+        self.note = Some((text.into(), now_s));
     }
 
     /// Whether the release prompt (y/n) is up.
@@ -202,10 +211,10 @@ impl Teleop {
         if self.confirming_release {
             self.confirming_release = false;
             if matches!(key, Key::Char('y' | 'Y')) {
-                self.note = "releasing the e-stop...".into();
+                self.note("releasing the e-stop...", now_s);
                 return Some(Action::Release);
             }
-            self.note = "release cancelled".into();
+            self.note("release cancelled", now_s);
             return None;
         }
         if let Some(m) = motion(key) {
@@ -219,13 +228,12 @@ impl Teleop {
             }
             Key::Char('e' | 'E') => {
                 self.stop();
-                self.note = "engaging the e-stop...".into();
+                self.note("engaging the e-stop...", now_s);
                 Some(Action::EStop)
             }
             Key::Char('r' | 'R') => {
                 self.stop();
                 self.confirming_release = true;
-                self.note = "release the e-stop? y/n".into();
                 None
             }
             Key::Char('+' | '=') => {
@@ -263,31 +271,41 @@ impl Teleop {
     }
 }
 
-/// The status line: speeds, motion, and what the bridge (or simulator) said last on
-/// `state/bridge` (`None`: nothing heard for a while).
+/// The status line, most important first (a narrow terminal cuts the end): the release
+/// prompt or a recent note, then what the bridge (or simulator) said last on `state/bridge`
+/// (`None`: nothing heard for a while), then the speeds and the motion.
 pub fn status_line(t: &Teleop, now_s: f64, bridge: Option<&BridgeStatus>) -> String {
-    let moving = t.moving(now_s).map_or("stopped", |m| m.name);
-    let mut line = format!("{:.2} m/s {:.2} rad/s | {moving:<13} | ", t.speed_m_s, t.turn_rad_s);
+    let mut parts: Vec<String> = Vec::new();
+    if t.confirming_release {
+        parts.push("release the e-stop? y/n".into());
+    } else if let Some((note, at)) = &t.note
+        && now_s - at < NOTE_S
+    {
+        parts.push(note.clone());
+    }
     match bridge {
-        None => line.push_str("no state/bridge heard (no bridge or simulator?)"),
+        None => parts.push("no state/bridge heard (no bridge or simulator?)".into()),
         Some(s) => {
-            let source = s.source.as_deref().unwrap_or("none");
-            let estop = match &s.estop {
-                Some(why) => format!("E-STOP LATCHED ({why})"),
+            parts.push(match &s.estop {
+                Some(why) => {
+                    let why: String = why.chars().take(REASON_CHARS).collect();
+                    format!("E-STOP LATCHED ({why})")
+                }
                 None => "e-stop off".into(),
-            };
-            let link = match s.link {
-                LinkStatus::Open => "open",
-                LinkStatus::Retrying => "RETRYING",
-                LinkStatus::Closed => "CLOSED",
-                LinkStatus::Simulated => "simulated",
-            };
-            line.push_str(&format!("source {source} | {estop} | link {link} ({})", s.node));
+            });
+            parts.push(match s.link {
+                LinkStatus::Open => "link open".into(),
+                LinkStatus::Simulated => "link simulated".into(),
+                LinkStatus::Retrying | LinkStatus::Closed => {
+                    let state = if s.link == LinkStatus::Closed { "CLOSED" } else { "RETRYING" };
+                    let err = s.link_error.as_deref().unwrap_or("");
+                    format!("link {state} {}", err.chars().take(REASON_CHARS).collect::<String>())
+                }
+            });
+            parts.push(format!("source {}", s.source.as_deref().unwrap_or("none")));
         }
     }
-    if !t.note.is_empty() {
-        line.push_str(" | ");
-        line.push_str(&t.note);
-    }
-    line
+    let moving = t.moving(now_s).map_or("stopped", |m| m.name);
+    parts.push(format!("{:.2} m/s {:.2} rad/s {moving}", t.speed_m_s, t.turn_rad_s));
+    parts.join(" | ")
 }

@@ -203,7 +203,15 @@ fn the_status_line_shows_speeds_source_estop_and_link() {
     {
         assert!(line.contains(want), "{want:?} in {line:?}");
     }
-    assert!(line.contains("link simulated (simulator)"), "{line}");
+    assert!(line.contains("link simulated"), "{line}");
+    assert!(line.starts_with("E-STOP"), "the latch first: {line}");
     let idle = status_line(&t, 1.0, None);
     assert!(idle.contains("stopped") && idle.contains("no state/bridge heard"), "{idle}");
+    // A note comes first, for NOTE_S; a long reason is cut.
+    t.note("e-stop engaged", 2.0);
+    assert!(status_line(&t, 2.0 + NOTE_S - 0.1, None).starts_with("e-stop engaged | "));
+    assert!(!status_line(&t, 2.0 + NOTE_S + 0.1, None).contains("e-stop engaged"));
+    let long = BridgeStatus { estop: Some("x".repeat(150)), ..status };
+    let cut = status_line(&t, 9.0, Some(&long));
+    assert!(cut.contains(&"x".repeat(40)) && !cut.contains(&"x".repeat(41)), "{cut}");
 }
