@@ -41,6 +41,8 @@ enum Command {
     Drive(operate::drive::Args),
     /// Engage (or with --release, release) the e-stop.
     Estop(operate::estop::EstopArgs),
+    /// Keyboard teleop: hold keys to move, e = e-stop; zero 0.25 s after the last key.
+    Teleop(operate::teleop::Args),
     /// A MegaPi on a pseudo-terminal, for running the bridge without a board.
     MegapiEmulator(node::megapi_emulator::Args),
 
@@ -48,7 +50,7 @@ enum Command {
     Topics(inspect::topics::Args),
     /// Print every sample on a key, decoded.
     Echo(inspect::echo::Args),
-    /// Rate and jitter of a key.
+    /// Rate and jitter of keys, one line per key.
     Hz(inspect::hz::Args),
     /// Record keys to an MCAP file.
     Record(bag::record::Args),
@@ -79,6 +81,7 @@ fn main() -> ExitCode {
         Command::Router(a) => node::run_router(a),
         Command::Drive(a) => operate::drive::run(a),
         Command::Estop(a) => operate::estop::run_estop(a),
+        Command::Teleop(a) => operate::teleop::run(a),
         Command::MegapiEmulator(a) => node::megapi_emulator::run(a),
         Command::Topics(a) => inspect::topics::run(a),
         Command::Echo(a) => inspect::echo::run(a),

@@ -22,9 +22,9 @@ pub struct Args {
     /// Override the robot name of the file.
     #[arg(long)]
     pub robot: Option<String>,
-    /// Override the endpoint of the file (the router listens there, the nodes connect there).
-    #[arg(long)]
-    pub endpoint: Option<String>,
+    /// Override the `endpoint` of the file (the router listens there, the nodes connect there).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Option<String>,
     /// Override the executable every process runs (default: this omni): another build of
     /// omni, or a wrapper running one under an emulator.
     #[arg(long)]
@@ -37,7 +37,7 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(robot) = args.robot {
         file.settings.robot = robot;
     }
-    if let Some(endpoint) = args.endpoint {
+    if let Some(endpoint) = args.connect {
         file.settings.endpoint = endpoint;
     }
     if let Some(exe) = args.exe {
