@@ -1,191 +1,20 @@
 //! The shipped deployment configs (configs/zenoh/) in one process on loopback: the robot's
 //! router from robot.json5 / robot-tls.json5, clients from laptop.json5 / laptop-tls.json5 /
-//! local.json5 with `--user`/`--credentials` as the nodes give them. Who may open a session,
-//! and whose commands reach the motor bridge.
+//! local.json5 with `--user`/`--credentials` as the nodes give them. Who may open a session;
+//! what each user may do once in is tests/tests/acl.rs.
 
 mod deploy;
 
-use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
-
-use deploy::{EtcOmni, GUEST, USERS, password, skip};
-use omni_runtime::ZenohArgs;
-use omni_tests::{free_port, unique_robot};
+use deploy::{EtcOmni, USERS, client, password, router, skip};
+use omni_tests::free_port;
 
 /// How long a refused client keeps trying before `zenoh::open` gives up. A refusal takes
 /// milliseconds on loopback; the control case (the same config with the right password) shows
 /// that this is long enough to get in.
 const REFUSED_AFTER_MS: u32 = 1500;
 
-/// The router as `omni router --zenoh FILE --listen ...` would open it.
-async fn router(config: &std::path::Path, listen: &[String]) -> zenoh::Session {
-    let args =
-        ZenohArgs { zenoh: Some(config.to_owned()), listen: listen.to_vec(), ..Default::default() };
-    let c = omni_runtime::session::config(&args).expect("router config");
-    zenoh::open(c).await.expect("the router opens")
-}
-
-/// A client as a node given `--zenoh FILE --connect ENDPOINT [--user U --credentials F]` would
-/// configure it, but giving up after `give_up_ms` instead of retrying forever.
-fn client(
-    config: &std::path::Path,
-    endpoint: &str,
-    user: Option<&str>,
-    credentials: Option<&std::path::Path>,
-    give_up_ms: u32,
-) -> zenoh::Config {
-    let args = ZenohArgs {
-        zenoh: Some(config.to_owned()),
-        connect: vec![endpoint.to_owned()],
-        user: user.map(Into::into),
-        credentials: credentials.map(Into::into),
-        ..Default::default()
-    };
-    let mut c = omni_runtime::session::config(&args).expect("client config");
-    c.insert_json5("connect/timeout_ms", &give_up_ms.to_string()).expect("timeout");
-    c.insert_json5("connect/exit_on_failure", "true").expect("exit_on_failure");
-    c
-}
-
 async fn opens(c: zenoh::Config) -> bool {
     zenoh::open(c).await.is_ok()
-}
-
-/// Every sample a subscriber got: (key, payload).
-#[derive(Clone, Default)]
-struct Inbox(Arc<Mutex<Vec<(String, String)>>>);
-
-impl Inbox {
-    fn has(&self, payload: &str) -> bool {
-        self.0.lock().unwrap().iter().any(|(_, p)| p == payload)
-    }
-    fn keys_with(&self, needle: &str) -> Vec<String> {
-        let got = self.0.lock().unwrap();
-        got.iter().filter(|(_, p)| p.contains(needle)).map(|(k, p)| format!("{k}={p}")).collect()
-    }
-}
-
-async fn subscribe(session: &zenoh::Session, key: &str) -> (zenoh::pubsub::Subscriber<()>, Inbox) {
-    let inbox = Inbox::default();
-    let sink = inbox.clone();
-    let sub = session
-        .declare_subscriber(key.to_owned())
-        .callback(move |s| {
-            let payload = String::from_utf8_lossy(&s.payload().to_bytes()).into_owned();
-            sink.0.lock().unwrap().push((s.key_expr().as_str().to_owned(), payload));
-        })
-        .await
-        .expect("subscribe");
-    (sub, inbox)
-}
-
-async fn eventually(what: &str, mut f: impl FnMut() -> bool) {
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while !f() {
-        assert!(Instant::now() < deadline, "timed out waiting for {what}");
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
-}
-
-/// Puts `omni/<robot>/state/pose` until the inbox has it: the route from `session` to the
-/// subscriber is then established, and everything `session` puts after arrives in order.
-async fn sync(session: &zenoh::Session, robot: &str, inbox: &Inbox, tag: &str) {
-    let deadline = Instant::now() + Duration::from_secs(10);
-    for n in 0.. {
-        let payload = format!("sync-{tag}-{n}");
-        session.put(format!("omni/{robot}/state/pose"), payload.clone()).await.expect("put");
-        let until = Instant::now() + Duration::from_millis(200);
-        while Instant::now() < until {
-            if inbox.has(&payload) {
-                return;
-            }
-            tokio::time::sleep(Duration::from_millis(5)).await;
-        }
-        assert!(Instant::now() < deadline, "{tag}: telemetry never reached the bridge");
-    }
-}
-
-/// The policy, against a running router: `nodes_at` is where laptop clients connect with
-/// `laptop` (a config file), `bridge_at` where the bridge connects with local.json5.
-async fn check_policy(etc: &EtcOmni, laptop: &str, nodes_at: &str, bridge_at: &str) {
-    let robot = unique_robot("acl");
-    let users = etc.users();
-    let open_as = |file: std::path::PathBuf, at: String, user: &'static str| {
-        let c = client(&file, &at, Some(user), Some(&users), 10_000);
-        async move { zenoh::open(c).await.unwrap_or_else(|e| panic!("{user} cannot open: {e}")) }
-    };
-    // The bridge listens to everything of its robot (a wildcard, as `omni record` would).
-    let bridge = open_as(etc.config("local.json5"), bridge_at.to_owned(), "bridge").await;
-    let (_sub, inbox) = subscribe(&bridge, &format!("omni/{robot}/**")).await;
-
-    // Not commanders: their telemetry flows, their commands stop at the router.
-    for user in ["planner", "estimator", "viewer", "bridge"] {
-        let s = open_as(etc.config(laptop), nodes_at.to_owned(), user).await;
-        sync(&s, &robot, &inbox, user).await;
-        for topic in ["cmd/twist/teleop", "cmd/estop", "cmd/wheel_duty"] {
-            s.put(format!("omni/{robot}/{topic}"), format!("{user}-command")).await.unwrap();
-        }
-        s.put(format!("omni/{robot}/plan/goal"), format!("{user}-goal")).await.unwrap();
-        // Outside the policy's keys: denied by default.
-        s.put(format!("omni/{robot}/sim/truth"), format!("{user}-outside")).await.unwrap();
-        let fence = format!("{user}-fence");
-        s.put(format!("omni/{robot}/state/wheels"), fence.clone()).await.unwrap();
-        eventually(&format!("{user}'s fence"), || inbox.has(&fence)).await;
-        assert!(inbox.has(&format!("{user}-goal")), "{user}'s plan/goal was not delivered");
-        let leaked = inbox.keys_with(&format!("{user}-command"));
-        assert!(leaked.is_empty(), "{user}'s commands reached the bridge: {leaked:?}");
-        let outside = inbox.keys_with(&format!("{user}-outside"));
-        assert!(outside.is_empty(), "{user} published outside the policy: {outside:?}");
-        s.close().await.unwrap();
-    }
-
-    // In the dictionary but in no subject: connects, and can do nothing.
-    let guest = open_as(etc.config(laptop), nodes_at.to_owned(), GUEST.0).await;
-    guest.put(format!("omni/{robot}/state/pose"), "guest-telemetry").await.unwrap();
-    guest.put(format!("omni/{robot}/cmd/twist/teleop"), "guest-command").await.unwrap();
-    // Nothing of the guest's can come back to prove its puts were processed; the planner's
-    // sync after them (round trips through the router) gives them ample time to arrive.
-    let planner = open_as(etc.config(laptop), nodes_at.to_owned(), "planner").await;
-    sync(&planner, &robot, &inbox, "planner-again").await;
-    assert!(
-        inbox.keys_with("guest").is_empty(),
-        "the guest got through: {:?}",
-        inbox.keys_with("guest")
-    );
-
-    // Commanders: their twists reach the bridge.
-    for user in ["operator", "controller"] {
-        let s = open_as(etc.config(laptop), nodes_at.to_owned(), user).await;
-        sync(&s, &robot, &inbox, user).await;
-        let twist = format!("{user}-twist");
-        s.put(format!("omni/{robot}/cmd/twist/teleop"), twist.clone()).await.unwrap();
-        eventually(&format!("{user}'s twist at the bridge"), || inbox.has(&twist)).await;
-        s.close().await.unwrap();
-    }
-
-    // Liveliness: a laptop node's token is seen by the bridge, and the other way round.
-    let token = planner.liveliness().declare_token(format!("omni/{robot}/alive/planner")).await;
-    let _token = token.expect("declare a liveliness token");
-    let _bridge_token =
-        bridge.liveliness().declare_token(format!("omni/{robot}/alive/motor-bridge")).await;
-    for (who, session, node) in
-        [("bridge", &bridge, "planner"), ("planner", &planner, "motor-bridge")]
-    {
-        let key = format!("omni/{robot}/alive/{node}");
-        let deadline = Instant::now() + Duration::from_secs(10);
-        loop {
-            let replies = session.liveliness().get(format!("omni/{robot}/alive/*")).await.unwrap();
-            let mut seen = false;
-            while let Ok(reply) = replies.recv_async().await {
-                seen |= reply.result().is_ok_and(|s| s.key_expr().as_str() == key);
-            }
-            if seen {
-                break;
-            }
-            assert!(Instant::now() < deadline, "{who} never saw {key}");
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-    }
 }
 
 #[test]
@@ -262,14 +91,6 @@ async fn only_known_users_with_their_password_get_a_session() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn only_commanders_reach_the_bridge() {
-    let etc = EtcOmni::new("acl");
-    let at = format!("tcp/127.0.0.1:{}", free_port());
-    let _router = router(&etc.config("robot.json5"), std::slice::from_ref(&at)).await;
-    check_policy(&etc, "laptop.json5", &at, &at).await;
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn mutual_tls_refuses_clients_without_the_robots_certificates() {
     let etc = EtcOmni::new("mtls-auth");
     if let Err(why) = etc.make_certs(&[]) {
@@ -321,18 +142,6 @@ async fn mutual_tls_refuses_clients_without_the_robots_certificates() {
         assert!(!opened, "a client with {what} opened a session");
     }
     assert!(opens(operator(10_000)).await, "the operator with certificate and password");
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn only_commanders_reach_the_bridge_over_mutual_tls() {
-    let etc = EtcOmni::new("mtls-acl");
-    if let Err(why) = etc.make_certs(&[]) {
-        return skip("only_commanders_reach_the_bridge_over_mutual_tls", &why);
-    }
-    let tls_at = format!("tls/127.0.0.1:{}", free_port());
-    let tcp_at = format!("tcp/127.0.0.1:{}", free_port());
-    let _router = router(&etc.config("robot-tls.json5"), &[tls_at.clone(), tcp_at.clone()]).await;
-    check_policy(&etc, "laptop-tls.json5", &tls_at, &tcp_at).await;
 }
 
 /// Runs futures concurrently (the refused cases each take REFUSED_AFTER_MS).

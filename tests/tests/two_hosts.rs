@@ -570,7 +570,8 @@ fn latency_pose_to_serial_write_across_the_link() {
         let count = 1000;
         let job = job(serde_json::json!({
             "job": "latency", "zenoh": zenoh, "connect": endpoint, "user": "estimator",
-            "credentials": users, "count": count, "warmup": 50, "period_ms": 20,
+            "goal_user": "planner", "credentials": users, "count": count, "warmup": 50,
+            "period_ms": 20,
         }));
         let mut probe = d.hosts.probe(Host::Laptop, "latency", &job);
         let status = probe.wait_exit(Duration::from_secs(120));
@@ -667,9 +668,10 @@ async fn probe_watch_alive(job: &serde_json::Value) {
     std::future::pending::<()>().await;
 }
 
-/// `latency`: waits for the controller, gives it a far goal, then publishes `count` poses
-/// (after `warmup` unreported ones) every `period_ms`, heading alternately +-0.3 rad so that
-/// each one changes the twist; prints `pose I MONO_NS` just before each put.
+/// `latency`: waits for the controller, gives it a far goal (as `goal_user`: only the planner
+/// and the operator may put goals), then publishes `count` poses (as `user`, after `warmup`
+/// unreported ones) every `period_ms`, heading alternately +-0.3 rad so that each one changes
+/// the twist; prints `pose I MONO_NS` just before each put.
 async fn probe_latency(job: &serde_json::Value) {
     use omni_protocol::{Goal, Header, Pose2, PoseEstimate, Tolerance, Twist2};
     let args = omni_runtime::CommonArgs {
@@ -680,7 +682,11 @@ async fn probe_latency(job: &serde_json::Value) {
     node.wait_for(&["controller", "motor-bridge"], Duration::from_secs(60))
         .await
         .expect("the controller and the bridge come alive");
-    let goals = node.publisher::<Goal>().await.expect("goal publisher");
+    let mut goal_args = args.clone();
+    goal_args.zenoh.user = job["goal_user"].as_str().map(str::to_owned);
+    let goal_node =
+        omni_runtime::Node::start("latency-goals", &goal_args).await.expect("goal probe node");
+    let goals = goal_node.publisher::<Goal>().await.expect("goal publisher");
     let poses = node.publisher::<PoseEstimate>().await.expect("pose publisher");
     let count = job["count"].as_u64().unwrap_or(500);
     let warmup = job["warmup"].as_u64().unwrap_or(50);
@@ -711,5 +717,6 @@ async fn probe_latency(job: &serde_json::Value) {
         }
     }
     println!("PROBE done");
+    goal_node.close("done").await;
     node.close("done").await;
 }

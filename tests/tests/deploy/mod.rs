@@ -132,3 +132,36 @@ pub fn skip(test: &str, why: &str) {
     assert!(std::env::var_os("CI").is_none(), "{test} cannot run under CI: {why}");
     eprintln!("SKIPPED {test}: {why}");
 }
+
+/// The router as `omni router --zenoh FILE --listen ...` would open it, in this process.
+pub async fn router(config: &Path, listen: &[String]) -> zenoh::Session {
+    let args = omni_runtime::ZenohArgs {
+        zenoh: Some(config.to_owned()),
+        listen: listen.to_vec(),
+        ..Default::default()
+    };
+    let c = omni_runtime::session::config(&args).expect("router config");
+    zenoh::open(c).await.expect("the router opens")
+}
+
+/// A client as a node given `--zenoh FILE --connect ENDPOINT [--user U --credentials F]` would
+/// configure it, but giving up after `give_up_ms` instead of retrying forever.
+pub fn client(
+    config: &Path,
+    endpoint: &str,
+    user: Option<&str>,
+    credentials: Option<&Path>,
+    give_up_ms: u32,
+) -> zenoh::Config {
+    let args = omni_runtime::ZenohArgs {
+        zenoh: Some(config.to_owned()),
+        connect: vec![endpoint.to_owned()],
+        user: user.map(Into::into),
+        credentials: credentials.map(Into::into),
+        ..Default::default()
+    };
+    let mut c = omni_runtime::session::config(&args).expect("client config");
+    c.insert_json5("connect/timeout_ms", &give_up_ms.to_string()).expect("timeout");
+    c.insert_json5("connect/exit_on_failure", "true").expect("exit_on_failure");
+    c
+}
