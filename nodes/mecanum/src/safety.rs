@@ -155,6 +155,11 @@ impl SafetyGate {
     /// A body twist from `source`, received at `now_s`. Refused (absurd, non-finite): that
     /// source commands zero.
     pub fn on_twist(&mut self, source: &str, twist: Twist2, now_s: f64) -> Result<(), GateError> {
+        if source == CALIBRATION_SOURCE {
+            // Its slot is for cmd/wheel_duty, ranked above everything: no twist may take it.
+            let known = self.sources().collect::<Vec<_>>().join(", ");
+            return Err(self.refuse(GateError::UnknownSource { name: source.to_owned(), known }));
+        }
         let slot = self.slot(source)?;
         let out = self.check_twist(twist).and_then(|()| Ok(self.model.drive(twist)?));
         self.accept(slot, out, now_s)

@@ -110,4 +110,7 @@ fn raw_duties_need_calibration_mode() {
     assert_eq!(g.output(0.1).duty, [80, 0, 0, 0]);
     assert_eq!(g.obeyed_source(), Some(CALIBRATION_SOURCE));
     assert_eq!(g.output(0.5).duty, [0; 4], "the deadman covers raw duties too");
+    // The calibration slot outranks every source: no twist can speak as it.
+    assert!(g.on_twist(CALIBRATION_SOURCE, FWD, 0.6).is_err());
+    assert_eq!(g.output(0.6).duty, [0; 4]);
 }
