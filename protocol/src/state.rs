@@ -102,6 +102,23 @@ pub struct BridgeStatus {
 }
 
 impl BridgeStatus {
+    /// `node`'s status with nothing to report yet: unlatched, no source, no refusals.
+    pub fn new(node: &str, link: LinkStatus) -> Self {
+        Self {
+            header: Header::default(),
+            node: node.to_owned(),
+            estop: None,
+            deadman: false,
+            source: None,
+            link,
+            link_error: None,
+            firmware: None,
+            updates_per_s: 0.0,
+            refused: 0,
+            last_refusal: None,
+        }
+    }
+
     /// Cuts every free-text field to its limit, so a status always encodes within the decode
     /// limit.
     pub fn bounded(mut self) -> Self {

@@ -122,17 +122,9 @@ fn holds_output_exactly_zero_and_say_why() {
 
 fn bridge(source: Option<&str>, estop: Option<&str>) -> BridgeStatus {
     BridgeStatus {
-        header: Header::default(),
-        node: "simulator".into(),
         estop: estop.map(str::to_owned),
-        deadman: false,
         source: source.map(str::to_owned),
-        link: LinkStatus::Simulated,
-        link_error: None,
-        firmware: None,
-        updates_per_s: 0.0,
-        refused: 0,
-        last_refusal: None,
+        ..BridgeStatus::new("simulator", LinkStatus::Simulated)
     }
 }
 

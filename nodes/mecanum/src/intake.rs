@@ -12,7 +12,7 @@
 
 use omni_protocol::codec::{DecodeError, Message, check_encoding};
 use omni_protocol::{
-    BridgeStatus, EStop, EStopRelease, Header, LinkStatus, Topic, TwistCmd, WheelDutyCmd, decode,
+    BridgeStatus, EStop, EStopRelease, LinkStatus, Topic, TwistCmd, WheelDutyCmd, decode,
 };
 
 use crate::safety::{GateError, GateState, SafetyGate};
@@ -145,17 +145,12 @@ impl Intake {
     pub fn status(&self, node: &str, link: LinkStatus) -> BridgeStatus {
         let g = &self.gate;
         BridgeStatus {
-            header: Header::default(),
-            node: node.to_owned(),
             estop: g.estop().map(str::to_owned),
             deadman: g.state() == GateState::Deadman,
             source: g.obeyed_source().map(str::to_owned),
-            link,
-            link_error: None,
-            firmware: None,
-            updates_per_s: 0.0,
             refused: g.refused(),
             last_refusal: g.last_refusal().map(str::to_owned),
+            ..BridgeStatus::new(node, link)
         }
     }
 }

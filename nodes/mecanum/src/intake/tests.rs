@@ -1,4 +1,4 @@
-use omni_protocol::{Twist2, encode};
+use omni_protocol::{Header, Twist2, encode};
 
 use super::*;
 use crate::robot::RobotConfig;

@@ -1,6 +1,6 @@
 //! The teleop core on a mock clock: keys and times in, twists and actions out.
 
-use omni_protocol::{BridgeStatus, Header, LinkStatus, Twist2};
+use omni_protocol::{BridgeStatus, LinkStatus, Twist2};
 
 use super::core::*;
 
@@ -186,17 +186,9 @@ fn the_status_line_shows_speeds_source_estop_and_link() {
     let mut t = teleop();
     t.on_key(Key::Char('i'), 0.0);
     let status = BridgeStatus {
-        header: Header::default(),
-        node: "simulator".into(),
         estop: Some("hands on".into()),
-        deadman: false,
         source: Some("teleop".into()),
-        link: LinkStatus::Simulated,
-        link_error: None,
-        firmware: None,
-        updates_per_s: 0.0,
-        refused: 0,
-        last_refusal: None,
+        ..BridgeStatus::new("simulator", LinkStatus::Simulated)
     };
     let line = status_line(&t, 0.05, Some(&status));
     for want in ["0.20 m/s", "0.80 rad/s", "forward", "source teleop", "E-STOP LATCHED (hands on)"]
