@@ -155,6 +155,16 @@ impl Intake {
     }
 }
 
+/// What of a status is published at once when it changes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StatusKey<'a> {
+    pub estop: Option<&'a str>,
+    pub deadman: bool,
+    pub source: Option<&'a str>,
+    pub link: LinkStatus,
+    pub firmware: Option<&'a str>,
+}
+
 /// When to publish `state/bridge`: every `period_s`, and at once when what a person acts on
 /// changes (e-stop, deadman, source obeyed, link, firmware).
 #[derive(Debug, Clone)]
@@ -174,9 +184,26 @@ impl StatusPacer {
 
     /// Whether `status` differs from the last published in what a person acts on.
     pub fn would_change(&self, status: &BridgeStatus) -> bool {
+        self.differs(StatusKey {
+            estop: status.estop.as_deref(),
+            deadman: status.deadman,
+            source: status.source.as_deref(),
+            link: status.link,
+            firmware: status.firmware.as_deref(),
+        })
+    }
+
+    /// [`StatusPacer::would_change`] without building a status (no allocation: the bridge
+    /// asks on every step).
+    pub fn differs(&self, key: StatusKey<'_>) -> bool {
         self.last.as_ref().is_none_or(|l| {
-            (&l.estop, l.deadman, &l.source, l.link, &l.firmware)
-                != (&status.estop, status.deadman, &status.source, status.link, &status.firmware)
+            key != StatusKey {
+                estop: l.estop.as_deref(),
+                deadman: l.deadman,
+                source: l.source.as_deref(),
+                link: l.link,
+                firmware: l.firmware.as_deref(),
+            }
         })
     }
 

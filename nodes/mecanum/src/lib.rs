@@ -25,7 +25,7 @@ pub mod se2;
 
 pub use calibration::{DeadZoneMode, WheelCalibration};
 pub use drive::{DriveError, DriveModel, DriveOutput, MotorWiring};
-pub use intake::{Heard, Intake, StatusPacer};
+pub use intake::{Heard, Intake, StatusKey, StatusPacer};
 pub use kinematics::Geometry;
 pub use robot::{RobotConfig, Safety};
 pub use safety::{GateError, GateState, SafetyGate};

@@ -23,7 +23,8 @@
 //! * **Status.** A `state/bridge` [`BridgeStatus`] at 2 Hz and at once on any change.
 
 use omni_mecanum::{
-    DriveModel, DriveOutput, GateError, GateState, Heard, Intake, SafetyGate, StatusPacer,
+    DriveModel, DriveOutput, GateError, GateState, Heard, Intake, SafetyGate, StatusKey,
+    StatusPacer,
 };
 use omni_megapi::wire;
 use omni_protocol::{BridgeStatus, LinkStatus, Twist2, Wheel};
@@ -384,11 +385,7 @@ impl BridgeCore {
 
     /// The `state/bridge` status now.
     pub fn status(&self, now_s: f64) -> BridgeStatus {
-        let link = match self.link {
-            _ if self.closed => LinkStatus::Closed,
-            LinkState::Down { .. } => LinkStatus::Retrying,
-            LinkState::Settling { .. } | LinkState::Up => LinkStatus::Open,
-        };
+        let link = self.link_status();
         let window_s = now_s - self.status_window_start_s;
         BridgeStatus {
             link_error: if link == LinkStatus::Open { None } else { self.link_error.clone() },
@@ -445,13 +442,35 @@ impl BridgeCore {
             self.last_publish_s = if on_grid { due_s } else { now_s };
             self.published_state = state;
         }
-        let status = self.status(now_s);
-        if self.status.due(&status, now_s) {
-            step.status = Some(status);
-            self.writes_since_status = 0;
-            self.status_window_start_s = now_s;
+        // Built only when due: a step on the write path allocates nothing.
+        if now_s >= self.status.next_due_s() || self.status.differs(self.status_key()) {
+            let status = self.status(now_s);
+            if self.status.due(&status, now_s) {
+                step.status = Some(status);
+                self.writes_since_status = 0;
+                self.status_window_start_s = now_s;
+            }
         }
         step
+    }
+
+    fn link_status(&self) -> LinkStatus {
+        match self.link {
+            _ if self.closed => LinkStatus::Closed,
+            LinkState::Down { .. } => LinkStatus::Retrying,
+            LinkState::Settling { .. } | LinkState::Up => LinkStatus::Open,
+        }
+    }
+
+    fn status_key(&self) -> StatusKey<'_> {
+        let gate = self.intake.gate();
+        StatusKey {
+            estop: gate.estop(),
+            deadman: gate.state() == GateState::Deadman,
+            source: gate.obeyed_source(),
+            link: self.link_status(),
+            firmware: self.firmware.as_deref(),
+        }
     }
 
     /// The write [`BridgeCore::step`] asked for returned at `now_s`: the duties took effect
