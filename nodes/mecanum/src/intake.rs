@@ -114,6 +114,7 @@ impl Intake {
             return result.map_or_else(Heard::Refused, |()| Heard::Command);
         }
         match Topic::parse(topic) {
+            Some(Topic::CmdTwist) => Heard::Refused(g.on_unsourced()),
             Some(Topic::CmdEStop) => {
                 let (reason, undecodable) = match decoded::<EStop>(encoding, payload) {
                     Ok(e) => (e.reason, None),

@@ -184,12 +184,24 @@ impl SafetyGate {
         self.accept(slot, out, now_s)
     }
 
-    /// Engages the e-stop (latches, zeroes at once). Whether it was not latched before.
+    /// Engages the e-stop (latches, zeroes at once). Whether it was not latched before; a
+    /// latch keeps the reason it was engaged for.
     pub fn engage(&mut self, reason: &str) -> bool {
         let first = self.estop.is_none();
-        self.estop = Some(reason.to_owned());
+        if first {
+            self.estop = Some(reason.to_owned());
+        }
         self.stop(GateState::EStopped);
         first
+    }
+
+    /// A twist on `cmd/twist` itself, which names no source (a client of the old schema):
+    /// refused and counted, so that it is seen rather than silently ignored.
+    pub fn on_unsourced(&mut self) -> GateError {
+        self.refuse(GateError::Undecodable {
+            name: String::new(),
+            detail: "cmd/twist names no source: publish on cmd/twist/<source>".to_owned(),
+        })
     }
 
     /// Releases the e-stop: the wheels stay at zero until a new command (every source's old

@@ -63,8 +63,11 @@ fn twists_by_source_and_garbage_stops() {
     let heard = i.on_sample("cmd/twist/joystick", enc, &bytes, 0.1);
     assert!(matches!(heard, Heard::Refused(GateError::UnknownSource { .. })), "{heard:?}");
     assert_eq!(i.on_sample("cmd/other", enc, &bytes, 0.1), Heard::NotACommand);
+    // The old schema's key, without a source: refused and counted, not silently ignored.
+    let heard = i.on_sample("cmd/twist", enc, &bytes, 0.1);
+    assert!(format!("{heard:?}").contains("names no source"), "{heard:?}");
     let status = i.status("test", LinkStatus::Simulated);
-    assert_eq!((status.refused, status.source.as_deref()), (2, Some("controller")));
+    assert_eq!((status.refused, status.source.as_deref()), (3, Some("controller")));
 }
 
 #[test]
