@@ -23,147 +23,20 @@
 //! * **Status.** A `state/bridge` [`BridgeStatus`] at 2 Hz and at once on any change.
 
 use omni_mecanum::{
-    DriveModel, DriveOutput, GateError, GateState, Heard, Intake, SafetyGate, StatusKey,
-    StatusPacer,
+    DriveModel, DriveOutput, GateError, GateState, Heard, Intake, SafetyGate, StatusPacer,
 };
 use omni_megapi::wire;
-use omni_protocol::{BridgeStatus, LinkStatus, Twist2, Wheel};
+use omni_protocol::{Twist2, Wheel};
 
 pub use crate::config::{BridgeConfig, LinkPacer};
 
-/// What the four wheels are told: published on `state/wheels`. Kinematic sign convention,
-/// order fl, fr, rl, rr (the wiring signs exist only on the wire).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct WheelReport {
-    pub duty: [i16; 4],
-    /// The wheel speeds those duties mean under the calibration, rad/s.
-    pub omega: [f64; 4],
-    /// Cumulative wheel angles since the bridge started, rad: every update written counts.
-    pub angle_rad: [f64; 4],
-}
+mod frames;
+mod report;
+mod status;
 
-impl WheelReport {
-    pub const STOP: WheelReport =
-        WheelReport { duty: [0; 4], omega: [0.0; 4], angle_rad: [0.0; 4] };
-
-    fn of(out: &DriveOutput) -> Self {
-        Self { duty: out.duty, omega: out.omega, angle_rad: [0.0; 4] }
-    }
-}
-
-/// Cumulative wheel angles: the omegas in force integrated over time.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Odometer {
-    angle_rad: [f64; 4],
-    at_s: f64,
-    omega: [f64; 4],
-    /// The omegas before the last [`Odometer::hold`].
-    previous: [f64; 4],
-}
-
-impl Odometer {
-    fn at(&self, now_s: f64) -> [f64; 4] {
-        let dt = (now_s - self.at_s).max(0.0);
-        std::array::from_fn(|i| self.angle_rad[i] + self.omega[i] * dt)
-    }
-
-    /// From `now_s` on the wheels turn at `omega`.
-    fn hold(&mut self, now_s: f64, omega: [f64; 4]) {
-        self.angle_rad = self.at(now_s);
-        self.at_s = self.at_s.max(now_s);
-        self.previous = self.omega;
-        self.omega = omega;
-    }
-
-    /// The last change took effect at `done_s`, not when it was decided: until then the
-    /// wheels kept the previous omegas.
-    fn retime(&mut self, done_s: f64) {
-        if done_s > self.at_s {
-            for (a, w) in self.angle_rad.iter_mut().zip(self.previous) {
-                *a += w * (done_s - self.at_s);
-            }
-            self.at_s = done_s;
-        }
-    }
-}
-
-/// Why an update is written.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum WriteReason {
-    /// Zero right after opening the port, or at the end of the settle time.
-    ZeroOnOpen,
-    /// A new command (or the deadman, or an e-stop) changed what the wheels must do.
-    Command,
-    /// Nothing changed; the keepalive repeats the duties.
-    Keepalive,
-}
-
-/// The bytes of one write, held inline: the write path allocates nothing.
-#[derive(Clone, Copy, PartialEq, Eq)]
-pub struct Frames {
-    buf: [u8; Frames::MAX],
-    len: usize,
-}
-
-impl Frames {
-    /// Four motor frames and a version request.
-    const MAX: usize = wire::UPDATE_LEN + 6;
-
-    fn update(commands: &[(u8, i16); 4]) -> Self {
-        let mut buf = [0; Frames::MAX];
-        buf[..wire::UPDATE_LEN].copy_from_slice(&wire::motor_update(commands));
-        Self { buf, len: wire::UPDATE_LEN }
-    }
-
-    fn push(&mut self, bytes: &[u8]) {
-        self.buf[self.len..self.len + bytes.len()].copy_from_slice(bytes);
-        self.len += bytes.len();
-    }
-}
-
-impl std::ops::Deref for Frames {
-    type Target = [u8];
-    fn deref(&self) -> &[u8] {
-        &self.buf[..self.len]
-    }
-}
-
-impl std::fmt::Debug for Frames {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_list().entries(self.iter()).finish()
-    }
-}
-
-impl PartialEq<Vec<u8>> for Frames {
-    fn eq(&self, other: &Vec<u8>) -> bool {
-        **self == **other
-    }
-}
-
-/// Bytes to write on the port, in one write.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Update {
-    /// Four motor frames, possibly followed by a version request.
-    pub bytes: Frames,
-    /// (port, duty on the wire) in the order written.
-    pub commands: [(u8, i16); 4],
-    pub report: WheelReport,
-    pub reason: WriteReason,
-}
-
-/// What the shell must do now.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct Step {
-    /// Try to open the port now (then call [`BridgeCore::on_link_up`] or
-    /// [`BridgeCore::on_open_failed`]).
-    pub open: bool,
-    /// Write these bytes (then call [`BridgeCore::on_link_down`] if that fails).
-    pub write: Option<Update>,
-    /// Publish this wheel state (after the write, if there is one).
-    pub publish: Option<WheelReport>,
-    /// Publish this `state/bridge` status.
-    pub status: Option<BridgeStatus>,
-}
+pub use frames::{Frames, Step, Update, WriteReason};
+use report::Odometer;
+pub use report::WheelReport;
 
 /// The link as the core sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -311,16 +184,6 @@ impl BridgeCore {
         self.intake.gate_mut().release()
     }
 
-    /// The board said its firmware version.
-    pub fn on_firmware(&mut self, version: &str) {
-        self.firmware = Some(version.to_owned());
-    }
-
-    /// The bridge stops serving: the next status says the link is closed.
-    pub fn on_close(&mut self) {
-        self.closed = true;
-    }
-
     /// The port opened at `now_s`.
     pub fn on_link_up(&mut self, now_s: f64) {
         self.link_error = None;
@@ -383,23 +246,6 @@ impl BridgeCore {
         if self.parked() { self.config.idle_state_period_s } else { self.config.state_period_s }
     }
 
-    /// The `state/bridge` status now.
-    pub fn status(&self, now_s: f64) -> BridgeStatus {
-        let link = self.link_status();
-        let window_s = now_s - self.status_window_start_s;
-        BridgeStatus {
-            link_error: if link == LinkStatus::Open { None } else { self.link_error.clone() },
-            firmware: self.firmware.clone(),
-            updates_per_s: if window_s > 0.0 {
-                self.writes_since_status as f64 / window_s
-            } else {
-                0.0
-            },
-            ..self.intake.status(NODE, link)
-        }
-        .bounded()
-    }
-
     /// What to do at `now_s`. `kernel_queued_bytes`: what the port reports still waiting to be
     /// sent, when it can tell.
     pub fn step(&mut self, now_s: f64, kernel_queued_bytes: Option<usize>) -> Step {
@@ -452,25 +298,6 @@ impl BridgeCore {
             }
         }
         step
-    }
-
-    fn link_status(&self) -> LinkStatus {
-        match self.link {
-            _ if self.closed => LinkStatus::Closed,
-            LinkState::Down { .. } => LinkStatus::Retrying,
-            LinkState::Settling { .. } | LinkState::Up => LinkStatus::Open,
-        }
-    }
-
-    fn status_key(&self) -> StatusKey<'_> {
-        let gate = self.intake.gate();
-        StatusKey {
-            estop: gate.estop(),
-            deadman: gate.state() == GateState::Deadman,
-            source: gate.obeyed_source(),
-            link: self.link_status(),
-            firmware: self.firmware.as_deref(),
-        }
     }
 
     /// The write [`BridgeCore::step`] asked for returned at `now_s`: the duties took effect
