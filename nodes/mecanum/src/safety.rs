@@ -184,13 +184,12 @@ impl SafetyGate {
         self.accept(slot, out, now_s)
     }
 
-    /// Engages the e-stop (latches, zeroes at once). Whether it was not latched before; a
-    /// latch keeps the reason it was engaged for.
+    /// Engages the e-stop (latches, zeroes at once). Whether it was not latched before. The
+    /// reason shown is the newest engage's, so that a sender sees its own engage acknowledged
+    /// (the state file keeps the first).
     pub fn engage(&mut self, reason: &str) -> bool {
         let first = self.estop.is_none();
-        if first {
-            self.estop = Some(reason.to_owned());
-        }
+        self.estop = Some(reason.to_owned());
         self.stop(GateState::EStopped);
         first
     }

@@ -74,7 +74,7 @@ fn estop_latches_until_released() {
     g.on_twist("controller", FWD, 0.0).unwrap();
     assert!(g.engage("test"));
     assert!(!g.engage("again"), "a repeat");
-    assert_eq!(g.estop(), Some("test"), "the latch keeps its first reason");
+    assert_eq!(g.estop(), Some("again"), "the newest engage's reason is shown");
     assert_eq!(g.output(0.01), DriveOutput::STOP);
     assert!(matches!(g.on_twist("teleop", FWD, 0.02), Err(GateError::EStopped(_))));
     assert_eq!(g.output(0.03), DriveOutput::STOP);
