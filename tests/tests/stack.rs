@@ -341,6 +341,7 @@ async fn teleop_takes_over_mid_course_and_the_controller_resumes_without_a_jump(
     assert!(!held.is_empty() && held.iter().all(|t| t.is_zero()), "{held:?}");
     let end_of_hold = twists.iter().rposition(|(on, _)| *on).unwrap();
     let first = twists[end_of_hold + 1..].iter().map(|(_, t)| t).find(|t| !t.is_zero()).unwrap();
-    assert!(first.vx.hypot(first.vy) < 0.05, "resumed with a jump: {first:?}");
+    // The default controller's acceleration limit over one period: 1.0 m/s2 x 0.05 s.
+    assert!(first.vx.hypot(first.vy) <= 0.05 + 1e-9, "resumed with a jump: {first:?}");
     node.close("test").await;
 }

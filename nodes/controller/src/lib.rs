@@ -203,8 +203,11 @@ impl Controller {
 
     /// The twist to command at local time `now_s`, and the status to report.
     pub fn step(&mut self, now_s: f64) -> ControllerOutput {
+        // The acceleration limit's time step: at most one period, so that a step after a slow
+        // spell (a parked robot's poses come at 5 Hz) cannot jump the twist by more than one
+        // period's worth when the robot starts again.
         let h = match self.last_step_s {
-            Some(t) if now_s - t >= 0.0 => (now_s - t).min(self.params.pose_timeout_s()),
+            Some(t) if now_s - t >= 0.0 => (now_s - t).min(self.params.dt_s),
             Some(_) => 0.0,
             None => self.params.dt_s,
         };

@@ -132,6 +132,7 @@ fn bridge(source: Option<&str>, estop: Option<&str>) -> BridgeStatus {
 fn a_higher_source_holds_the_controller_and_the_course_resumes_without_a_jump() {
     let p = params("default.toml");
     let a = p.accel.expect("the default has an acceleration limit");
+    let dt_s = p.dt_s;
     let mut c = Controller::new(p);
     c.on_goal(&goal(1, 1.0, 0.0, 0.0, SEED_TOL));
     let mut t = 0.0;
@@ -156,17 +157,21 @@ fn a_higher_source_holds_the_controller_and_the_course_resumes_without_a_jump() 
         );
         t += 0.02;
     }
-    // Back to the controller: from zero, at most the acceleration limit per step.
+    // Back to the controller after a slow spell (a parked robot's poses come at 5 Hz): from
+    // zero, at most the acceleration limit of one period per step.
+    t += 0.2;
     c.on_bridge_status(&bridge(Some("controller"), None));
     let mut prev = Twist2::ZERO;
+    let mut h = dt_s;
     for _ in 0..30 {
         c.on_pose(&pose(0.3, 0.2, 0.5), t);
         let out = c.step(t);
         assert_eq!((out.status.state, out.status.hold), (GoalState::Active, None));
         let dv = (out.twist.vx - prev.vx).hypot(out.twist.vy - prev.vy);
-        assert!(dv <= a.linear_m_s2 * 0.02 + 1e-9, "a jump of {dv} m/s in one step");
+        assert!(dv <= a.linear_m_s2 * h + 1e-9, "a jump of {dv} m/s in one step of {h} s");
         prev = out.twist;
         t += 0.02;
+        h = 0.02;
     }
     assert!(prev.vx.hypot(prev.vy) > 0.2, "the course resumed: {prev:?}");
     // A bridge that reports a latch holds the controller like an e-stop.
