@@ -371,8 +371,17 @@ fn cut_link_stops_the_motors_and_the_course_resumes_when_it_returns() {
         .unwrap_or(cut);
     let stopped_after = zero_at.saturating_duration_since(cut);
     eprintln!("link cut: all motors at zero {:.1} ms later", stopped_after.as_secs_f64() * 1e3);
-    let bound = Duration::from_secs_f64(command_timeout_s()) + Duration::from_millis(20);
-    assert!(stopped_after <= bound, "motors at zero {stopped_after:?} after the cut (> {bound:?})");
+    // The figure is the benchmark's (BENCHMARKS.md); a test on a shared machine only catches a
+    // deadman that waits for something other than its deadline (see the bridge's own tests).
+    let bound = Duration::from_secs_f64(command_timeout_s() + 0.25);
+    let said = d.procs[robot].log();
+    let said = said.lines().filter(|l| l.contains("deadman: ")).collect::<Vec<_>>();
+    eprintln!("link cut: the bridge says {said:?}");
+    assert!(
+        stopped_after <= bound,
+        "motors at zero {stopped_after:?} after the cut (> {bound:?}): the deadman did not fire \
+         at its deadline; the bridge says {said:?}"
+    );
 
     // The bridge stays up: it keeps writing (keepalive zeros) and never reopens the port.
     let (alive, _) = d.emulator.wait_for(Duration::from_secs(5), |r| {

@@ -89,6 +89,8 @@ pub struct BridgeCore {
     writes_since_status: u64,
     status_window_start_s: f64,
     closed: bool,
+    /// The deadline the gate's deadman fired for, until its zeros are written.
+    deadman_deadline_s: Option<f64>,
 }
 
 impl BridgeCore {
@@ -122,6 +124,7 @@ impl BridgeCore {
             writes_since_status: 0,
             status_window_start_s: now_s,
             closed: false,
+            deadman_deadline_s: None,
         }
     }
 
@@ -254,8 +257,13 @@ impl BridgeCore {
             self.pacer.observe_queue(now_s, bytes);
         }
         // The gate's deadman runs whatever the link does.
+        let (deadline_s, before) = (self.intake.gate().deadline_s(), self.gate_state());
         let target = self.intake.gate_mut().output(now_s);
         self.target = target;
+        let moving = self.written.is_some_and(|w| w.duty != [0; 4]);
+        if moving && self.gate_state() == GateState::Deadman && before != GateState::Deadman {
+            self.deadman_deadline_s = deadline_s;
+        }
         match self.link {
             LinkState::Down { retry_at_s, .. } => {
                 step.open = now_s >= retry_at_s;
@@ -303,8 +311,15 @@ impl BridgeCore {
     /// The write [`BridgeCore::step`] asked for returned at `now_s`: the duties took effect
     /// then, not when the step decided them (a thread preempted between the two would
     /// otherwise shift the wheel angles by the time it waited).
-    pub fn on_write_done(&mut self, now_s: f64) {
+    ///
+    /// Returns how long after its deadline the deadman's zeros went out, when this write was
+    /// theirs (for the log: the one figure that says whether the deadman kept its promise).
+    pub fn on_write_done(&mut self, now_s: f64) -> Option<f64> {
         self.odometer.retime(now_s);
+        if self.written.is_some_and(|w| w.duty == [0; 4]) {
+            return self.deadman_deadline_s.take().map(|d| now_s - d);
+        }
+        None
     }
 
     /// Whether the kernel's transmit queue is worth asking about before a [`BridgeCore::step`]

@@ -330,7 +330,12 @@ fn service(shared: &Arc<Shared>, inner: &mut Inner) {
             match zeros::guarded_write(&mut open.port, &update.bytes) {
                 Ok(()) => {
                     // The bytes are on their way: now the bookkeeping.
-                    inner.core.on_write_done(shared.clock.now_s());
+                    if let Some(late_s) = inner.core.on_write_done(shared.clock.now_s()) {
+                        info!(
+                            "deadman: no fresh command, motors zeroed {:.1} ms after the deadline",
+                            late_s * 1e3
+                        );
+                    }
                     if let Ok(q) = open.port.bytes_to_write() {
                         inner.core.observe_kernel_queue(shared.clock.now_s(), q as usize);
                     }

@@ -215,6 +215,25 @@ fn deadman_zeroes_on_time_without_input() {
 }
 
 #[test]
+fn the_deadmans_zeros_report_how_late_they_went_out() {
+    let mut core = serving(BridgeConfig { keepalive_s: None, ..config() });
+    core.on_twist("controller", Twist2::new(0.2, 0.0, 0.0), 1.0).unwrap();
+    assert!(core.step(1.0, None).write.is_some());
+    assert_eq!(core.on_write_done(1.0), None, "a command's write is not the deadman's");
+    // The timer woke 40 ms late; the write returned 2 ms after that.
+    assert_eq!(duties(&core.step(1.34, None).write.unwrap()), [0; 4]);
+    let late_s = core.on_write_done(1.342).unwrap();
+    assert!((late_s - 0.042).abs() < 1e-9, "{late_s}");
+    assert_eq!(core.on_write_done(1.35), None, "reported once");
+    // A source that fell silent at zero: nothing to report.
+    core.on_twist("controller", Twist2::new(0.0, 0.0, 0.0), 2.0).unwrap();
+    core.step(2.0, None);
+    core.on_write_done(2.0);
+    assert!(run(&mut core, 2.0, 3.0).is_empty());
+    assert_eq!(core.on_write_done(3.0), None);
+}
+
+#[test]
 fn estop_zeroes_at_once_and_latches() {
     let mut core = serving(config());
     core.on_twist("controller", Twist2::new(0.2, 0.0, 0.0), 0.01).unwrap();

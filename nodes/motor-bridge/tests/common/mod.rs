@@ -50,6 +50,26 @@ pub fn any_nonzero(records: &[MotorRecord], from: usize) -> bool {
     records.iter().skip(from).any(|r| r.duty != 0)
 }
 
+/// The deadman's gap on the board's side of the wire: from the last nonzero frame to the
+/// moment all four ports have been told zero after it; `None` until they have.
+pub fn deadman_gap(records: &[MotorRecord]) -> Option<Duration> {
+    let last = records.iter().rposition(|m| m.duty != 0)?;
+    let mut seen = BTreeMap::new();
+    records[last + 1..].iter().find_map(|r| {
+        seen.insert(r.port, r.duty);
+        all_zero(&seen).then(|| r.at.duration_since(records[last].at))
+    })
+}
+
+/// The bridge's own figures, from its log: how late after each deadline its deadman's zeros
+/// went out, seconds (`deadman: ... motors zeroed X ms after the deadline`).
+pub fn deadman_lateness_s(log: &str) -> Vec<f64> {
+    log.lines()
+        .filter_map(|l| l.split("motors zeroed ").nth(1)?.split(" ms after the deadline").next())
+        .filter_map(|ms| ms.trim().parse::<f64>().ok().map(|ms| ms / 1e3))
+        .collect()
+}
+
 /// A router, a bridge on an emulated board, and (in the test) a Zenoh node to command it.
 pub struct Rig {
     // Dropped in this order: processes first, then the test's session, then the board.
