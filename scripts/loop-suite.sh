@@ -8,6 +8,12 @@ cd "$(dirname "$0")/.."
 n="${1:-20}"
 out=target/loop-suite
 mkdir -p "$out"
+# As .ci/run does: cores of crashed children into this clone's target (CI=true below makes a
+# missing backtrace a failure, and core_pattern is machine-wide, so another run may have moved it).
+ulimit -c unlimited
+cores="$PWD/target/omni-tests/cores"
+mkdir -p "$cores"
+if [ -w /proc/sys/kernel/core_pattern ]; then echo "$cores/core.%e.%p" > /proc/sys/kernel/core_pattern; fi
 : > "$out/summary.txt"
 for i in $(seq 1 "$n"); do
   start=$(date +%s)

@@ -341,7 +341,11 @@ async fn teleop_takes_over_mid_course_and_the_controller_resumes_without_a_jump(
     assert!(!held.is_empty() && held.iter().all(|t| t.is_zero()), "{held:?}");
     let end_of_hold = twists.iter().rposition(|(on, _)| *on).unwrap();
     let first = twists[end_of_hold + 1..].iter().map(|(_, t)| t).find(|t| !t.is_zero()).unwrap();
-    // The default controller's acceleration limit over one period: 1.0 m/s2 x 0.05 s.
-    assert!(first.vx.hypot(first.vy) <= 0.05 + 1e-9, "resumed with a jump: {first:?}");
+    // The default controller's acceleration limit over two periods: 1.0 m/s2 x 2 x 0.05 s. Two,
+    // not one: a step woken by an event just after a periodic one ramps by less than the
+    // deadband, sends zero, and the next step's twist carries both steps' worth. A controller
+    // without the limit resumes at the law's demand (v_max, 0.3 m/s: the next goal is far).
+    assert!(first.vx.hypot(first.vy) <= 0.10 + 1e-9, "resumed with a jump: {first:?}");
+    assert!(first.wz.abs() <= 0.30 + 1e-9, "resumed with a jump: {first:?}");
     node.close("test").await;
 }
