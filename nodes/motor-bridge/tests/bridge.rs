@@ -82,7 +82,12 @@ fn deadman_zeroes_the_wire_after_the_twist_publisher_is_killed() {
     assert!(ok, "the motors were never zeroed:\n{}", rig.bridge().log());
     let gap_s = deadman_gap(&records).expect("waited for").as_secs_f64();
     let after_kill = records.last().expect("zeros").at.saturating_duration_since(killed_at);
-    let log = rig.bridge().log();
+    // The bridge logs the firing after its write returned: the board may see the zeros first.
+    let bridge = rig.bridge();
+    eventually("the bridge's deadman line in its log", TIMEOUT, || {
+        !deadman_lateness_s(&bridge.log()).is_empty()
+    });
+    let log = bridge.log();
     let late_s = deadman_lateness_s(&log);
     eprintln!(
         "deadman: zeros {gap_s:.4} s after the last command frame, {:.4} s after kill -9; the \
