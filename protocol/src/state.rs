@@ -48,12 +48,24 @@ pub struct PoseEstimate {
     pub pose: Pose2,
     /// World frame velocity.
     pub twist: Twist2,
+    /// Gaps in the wheel states integrated so far that recovery could not fill (lost samples,
+    /// or a stamp interval beyond the expected period), each bridged by one approximation from
+    /// the cumulative wheel angles. Zero for ground truth.
+    pub gaps: u64,
+    /// The length of the newest such gap, seconds (0 before the first).
+    pub last_gap_s: f64,
 }
 
 impl PoseEstimate {
+    /// A pose and a twist, no gaps, a header for the publisher to fill in.
+    pub fn new(pose: Pose2, twist: Twist2) -> Self {
+        Self { header: Header::default(), pose, twist, gaps: 0, last_gap_s: 0.0 }
+    }
+
     pub(crate) fn check(&self) -> Result<(), InvalidValue> {
         self.pose.check("PoseEstimate.pose")?;
-        self.twist.check("PoseEstimate.twist")
+        self.twist.check("PoseEstimate.twist")?;
+        finite("PoseEstimate", "last_gap_s", self.last_gap_s)
     }
 }
 

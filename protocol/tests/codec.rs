@@ -89,13 +89,24 @@ proptest! {
     }
 
     #[test]
-    fn pose_estimate_round_trips(h in header(), p in pose(), t in twist()) {
-        round_trip(PoseEstimate { header: h, pose: p, twist: t });
+    fn pose_estimate_round_trips(h in header(), p in pose(), t in twist(), gaps in any::<u64>(),
+                                 last_gap_s in 0.0f64..1e6) {
+        round_trip(PoseEstimate { header: h, pose: p, twist: t, gaps, last_gap_s });
     }
 }
 
 fn twist_cmd() -> TwistCmd {
     TwistCmd { header: Header::new(7, 1_000_000_000), twist: Twist2::new(0.25, -0.1, 0.5) }
+}
+
+fn pose_estimate() -> PoseEstimate {
+    PoseEstimate {
+        header: Header::new(5, 42),
+        pose: Pose2::new(0.5, -0.25, 1.0),
+        twist: Twist2::new(0.125, 0.0, -0.5),
+        gaps: 3,
+        last_gap_s: 2.5,
+    }
 }
 
 fn wheel_state() -> WheelState {
@@ -162,8 +173,13 @@ fn every_decode_error_kind() {
     g.pose.x = 0.0;
     g.tolerance.xy_m = 0.0;
     assert!(matches!(decode::<Goal>(&encode(&g)), Err(DecodeError::Invalid { .. })));
-    let mut p =
-        PoseEstimate { header: Header::default(), pose: Pose2::default(), twist: Twist2::ZERO };
+    let mut p = PoseEstimate {
+        header: Header::default(),
+        pose: Pose2::default(),
+        twist: Twist2::ZERO,
+        gaps: 0,
+        last_gap_s: 0.0,
+    };
     p.pose.theta = f64::INFINITY;
     assert!(matches!(decode::<PoseEstimate>(&encode(&p)), Err(DecodeError::Invalid { .. })));
 }
@@ -174,7 +190,7 @@ fn encodings_name_type_and_version() {
     assert_eq!(parse_encoding(TwistCmd::ENCODING), Some(("omni.TwistCmd", 1)));
     assert_eq!(parse_encoding("text/plain"), None);
     let err = check_encoding::<TwistCmd>(PoseEstimate::ENCODING).unwrap_err().to_string();
-    assert!(err.contains("omni.TwistCmd/1") && err.contains("omni.PoseEstimate/1"), "{err}");
+    assert!(err.contains("omni.TwistCmd/1") && err.contains("omni.PoseEstimate/2"), "{err}");
     assert!(check_encoding::<TwistCmd>(TwistCmd::ENCODING).is_ok());
 }
 
@@ -238,6 +254,31 @@ fn wire_md_twist_cmd_dump_is_exact() {
 fn wire_md_wheel_state_dump_is_exact() {
     let bytes = encode(&wheel_state());
     assert_eq!(hex(&wire_dump("WheelState")), hex(&bytes));
+}
+
+#[test]
+fn wire_md_pose_estimate_dump_is_exact() {
+    let bytes = encode(&pose_estimate());
+    assert_eq!(hex(&wire_dump("PoseEstimate")), hex(&bytes));
+}
+
+#[test]
+fn a_v1_pose_estimate_names_both_versions() {
+    // What a version-1 estimator sent: no gap fields.
+    let mut v1 = encode(&pose_estimate());
+    v1.truncate(v1.len() - 9);
+    v1[0] = 1;
+    let err = decode::<PoseEstimate>(&v1).unwrap_err();
+    assert_eq!(err, DecodeError::UnknownVersion { ty: "omni.PoseEstimate", got: 1, expected: 2 });
+    assert!(
+        err.to_string().contains("version 1") && err.to_string().contains("version 2"),
+        "{err}"
+    );
+    assert_eq!(PoseEstimate::ENCODING, "application/x-omni-bincode;omni.PoseEstimate/2");
+    let mut p = pose_estimate();
+    p.last_gap_s = f64::NAN;
+    let err = decode::<PoseEstimate>(&encode(&p)).unwrap_err();
+    assert!(err.to_string().contains("last_gap_s"), "{err}");
 }
 
 #[test]

@@ -32,6 +32,8 @@ fn table() -> Vec<Row> {
         header: Header::default(),
         pose: Pose2::default(),
         twist: Twist2::ZERO,
+        gaps: 0,
+        last_gap_s: 0.0,
     });
     let estop = encode(&EStop::new(Header::default(), "table"));
     let release = encode(&EStopRelease::new(Header::default(), "table"));

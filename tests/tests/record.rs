@@ -95,6 +95,8 @@ fn pose(i: u64) -> PoseEstimate {
         header: Header::default(),
         pose: Pose2::new(0.01 * i as f64, -1.0 / (i + 1) as f64, 0.001 * i as f64),
         twist: Twist2::new(0.1, 0.0, 1.0 / 3.0),
+        gaps: 0,
+        last_gap_s: 0.0,
     }
 }
 

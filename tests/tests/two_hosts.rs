@@ -712,6 +712,8 @@ async fn probe_latency(job: &serde_json::Value) {
             header: Header::default(),
             pose: Pose2::new(0.0, 0.0, theta),
             twist: Twist2::ZERO,
+            gaps: 0,
+            last_gap_s: 0.0,
         };
         let t = mono_ns();
         poses.put(pose).await.expect("put pose");

@@ -13,6 +13,8 @@ fn pose(seq: u64) -> PoseEstimate {
         header: Header::new(seq, 1_700_000_000_000_000_000 + seq * 1_000_000),
         pose: Pose2::new(0.1 * seq as f64, -1.0 / 3.0, std::f64::consts::PI / 7.0),
         twist: Twist2::new(1e-9, 0.3, -0.0),
+        gaps: 0,
+        last_gap_s: 0.0,
     }
 }
 
@@ -100,6 +102,8 @@ fn json_round_trip_is_exact_for_any_float() {
             header: Header::new(1, 2),
             pose: Pose2::new(next(), next() * 1e-300, 1.0 / 3.0 + next() * 1e-12),
             twist: Twist2::new(next() % 1.0, 0.1 * 3.0, 3.2800000000000002),
+            gaps: 0,
+            last_gap_s: 0.0,
         };
         let json = serde_json::to_vec(&p).unwrap();
         let back: PoseEstimate = serde_json::from_slice(&json).unwrap();

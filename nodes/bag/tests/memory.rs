@@ -53,6 +53,8 @@ fn write_recording(path: &Path, bytes: u64, clock: impl Fn(u64) -> u64) -> u64 {
             header: Header::new(seq, t),
             pose: Pose2::new(seq as f64 * 1e-3, 0.5, 0.25),
             twist: Twist2::new(0.1, 0.0, 0.0),
+            gaps: 0,
+            last_gap_s: 0.0,
         };
         let payload = omni_protocol::encode(&p);
         w.write_sample("omni/m/state/pose", PoseEstimate::ENCODING, &payload, t).unwrap();

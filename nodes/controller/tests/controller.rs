@@ -27,7 +27,13 @@ fn goal(id: u32, x: f64, y: f64, theta: f64, tol: (f64, f64)) -> Goal {
 const SEED_TOL: (f64, f64) = (0.2, 0.3);
 
 fn pose(x: f64, y: f64, theta: f64) -> PoseEstimate {
-    PoseEstimate { header: Header::default(), pose: Pose2::new(x, y, theta), twist: Twist2::ZERO }
+    PoseEstimate {
+        header: Header::default(),
+        pose: Pose2::new(x, y, theta),
+        twist: Twist2::ZERO,
+        gaps: 0,
+        last_gap_s: 0.0,
+    }
 }
 
 /// A controller with a goal and a pose, both received at `t`, stepped at `t`.

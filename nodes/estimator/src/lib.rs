@@ -15,12 +15,25 @@
 //! than [`Estimator::max_interval_s`]: with no reports for that long, what the wheels did is
 //! unknown (the bridge's deadman has stopped them long before), so guessing would only add error.
 //! A sequence number that does not grow (the publisher restarted, its angles from zero) also
-//! re-baselines.
+//! re-baselines: a restarted sender never integrates a jump.
+//!
+//! Every interval that recovery could not fill is a gap ([`gaps`]): counted, its length kept,
+//! both in each published pose (`gaps`, `last_gap_s`). Within [`Estimator::max_interval_s`] a
+//! gap is bridged by the cumulative angles (what the wheels turned is known, only the path in
+//! between is approximated as one arc); beyond it, it is a re-baseline as well.
+//!
+//! A restarted estimator resumes ([`Estimator::resume_from`]) from the last pose published:
+//! wheel states stamped before that pose are already in it and skipped, the one it was
+//! integrated through is the baseline, and if that one is gone the interval up to the first
+//! one there is is a gap.
 
+pub mod gaps;
 pub mod shell;
 
 use omni_mecanum::{Geometry, frames, integrate_body_twist};
 use omni_protocol::{Header, Pose2, PoseEstimate, Twist2, WheelState};
+
+pub use gaps::Gaps;
 
 /// The dead-reckoning core.
 #[derive(Debug, Clone)]
@@ -38,7 +51,14 @@ pub struct Estimator {
     stamp_s: Option<f64>,
     max_interval_s: f64,
     rebaselines: u64,
+    gaps: Gaps,
+    /// The stamp of the pose resumed from, until the wheel state it was integrated through
+    /// (or a later one) arrives, seconds.
+    resume_at_s: Option<f64>,
 }
+
+/// Stamps this close are the same wheel state (they are copied, as nanoseconds), seconds.
+const SAME_STAMP_S: f64 = 1e-6;
 
 /// What wheel `i` turned between the held angles and `wheels`, rad.
 fn wheel_sample_delta(wheels: &WheelState, held: &[f64; 4], i: usize) -> f64 {
@@ -61,7 +81,36 @@ impl Estimator {
             stamp_s: None,
             max_interval_s: Self::DEFAULT_MAX_INTERVAL_S,
             rebaselines: 0,
+            gaps: Gaps::default(),
+            resume_at_s: None,
         }
+    }
+
+    /// Resumes from `last`, a pose a previous estimator published stamped `stamp_s` (the
+    /// stamp of the wheel state it was integrated through): same pose, same gap counts, and
+    /// the wheel states up to that stamp are not integrated again.
+    pub fn resume_from(mut self, last: &PoseEstimate, stamp_s: f64) -> Self {
+        self.pose = last.pose;
+        self.gaps.restore(last.gaps, last.last_gap_s);
+        self.resume_at_s = stamp_s.is_finite().then_some(stamp_s);
+        self
+    }
+
+    /// Sets the longest interval between samples that is not a gap, seconds.
+    pub fn with_expected_period_s(mut self, expected_period_s: f64) -> Self {
+        self.gaps = Gaps::new(expected_period_s);
+        self
+    }
+
+    /// `n` wheel states are lost for good (the subscription's miss event): the interval they
+    /// were in is a gap.
+    pub fn on_missed(&mut self, n: u32) {
+        self.gaps.on_missed(n);
+    }
+
+    /// The gap bookkeeping: how many, the newest one's length.
+    pub fn gaps(&self) -> &Gaps {
+        &self.gaps
     }
 
     /// Sets the longest interval integrated, seconds (a non-positive value integrates none).
@@ -79,18 +128,41 @@ impl Estimator {
     /// omegas. Non-finite omegas or angles (never on the wire: the codec refuses them) are held
     /// as zero and counted.
     pub fn on_wheels(&mut self, wheels: &WheelState, stamp_s: f64) -> PoseEstimate {
-        let restarted = self.seq.is_some_and(|seq| wheels.header.seq <= seq);
+        if let Some(t0) = self.resume_at_s {
+            if stamp_s.is_finite() && stamp_s < t0 - SAME_STAMP_S {
+                // Already in the pose resumed from (the cache's history replayed).
+                return self.estimate();
+            }
+            self.resume_at_s = None;
+            if stamp_s.is_finite() && stamp_s > t0 + SAME_STAMP_S {
+                // The wheel state the pose was integrated through is gone: what the wheels
+                // did from then to this one is unknown.
+                self.gaps.on_unfilled(stamp_s - t0);
+            }
+        }
+        let previous = self.seq;
+        let restarted = previous.is_some_and(|seq| wheels.header.seq <= seq);
         self.seq = Some(wheels.header.seq);
         let finite = wheels.omega.iter().chain(&wheels.angle_rad).all(|w| w.is_finite());
         let restarted = restarted && finite;
         match self.stamp_s {
             Some(t) if !restarted && finite && self.integrable(stamp_s - t) => {
+                let step = previous.map_or(1, |seq| wheels.header.seq - seq);
+                self.gaps.on_interval(stamp_s - t, step);
                 let turned: [f64; 4] =
                     std::array::from_fn(|i| wheel_sample_delta(wheels, &self.angle_rad, i));
                 self.pose = self.moved(turned, wheels.omega, stamp_s - t);
             }
             None => {}
-            Some(_) => self.rebaselines += 1,
+            Some(t) => {
+                self.rebaselines += 1;
+                if restarted {
+                    self.gaps.forget_missed();
+                } else if finite && stamp_s - t > self.max_interval_s {
+                    // Too long to bridge: a gap, and what happened in it is lost.
+                    self.gaps.on_unfilled(stamp_s - t);
+                }
+            }
         }
         if stamp_s.is_finite() {
             self.stamp_s = Some(stamp_s);
@@ -179,6 +251,8 @@ impl Estimator {
             header: Header::default(),
             pose: self.pose,
             twist: frames::body_to_world(self.pose.theta, self.body),
+            gaps: self.gaps.count(),
+            last_gap_s: self.gaps.last_s(),
         }
     }
 

@@ -1,28 +1,114 @@
-//! The estimator's Zenoh shell: integrates every `state/wheels` sample (in order, none skipped)
-//! and publishes a `state/pose` for each.
+//! The estimator's Zenoh shell: where to start (the last published pose, or where `--reset`
+//! says), then every `state/wheels` sample in order (an advanced subscription: what a router
+//! restart or a cut link lost comes back from the publisher's cache; what cannot is a gap,
+//! logged) and a `state/pose` for each (an advanced publisher, stamped with the wheel state's
+//! stamp, so a restarted estimator knows where to pick up).
+
+use std::time::Duration;
 
 use anyhow::Result;
-use omni_protocol::{PoseEstimate, WheelState};
-use omni_runtime::Node;
-use tracing::warn;
+use omni_protocol::codec::Message as _;
+use omni_protocol::{Pose2, PoseEstimate, WheelState};
+use omni_runtime::{Delivery, History, Node, Recovery};
+use tracing::{info, warn};
 
 use crate::Estimator;
 
-pub async fn run(node: &Node, mut estimator: Estimator) -> Result<()> {
-    let mut wheels = node.subscriber::<WheelState>().await?;
-    let poses = node.publisher::<PoseEstimate>().await?;
+/// Where the estimator starts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Start {
+    /// From the newest `state/pose` a cache holds (asked for at most this long), else from
+    /// `fallback`.
+    Resume { deadline: Duration, fallback: Pose2 },
+    /// At this pose, on purpose (`--reset`), whatever was published before.
+    Reset(Pose2),
+}
+
+impl Start {
+    /// How long a restarted estimator waits for the last pose: caches answer in milliseconds
+    /// on one host, tens over Wi-Fi.
+    pub const RESUME_DEADLINE: Duration = Duration::from_secs(1);
+}
+
+fn seconds(stamp_ns: u64) -> f64 {
+    stamp_ns as f64 * 1e-9
+}
+
+fn show(p: Pose2) -> String {
+    format!("({:.4}, {:.4}, {:.2} deg)", p.x, p.y, p.theta.to_degrees())
+}
+
+/// Picks the start, then integrates until a stop signal.
+pub async fn run(node: &Node, estimator: Estimator, start: Start) -> Result<()> {
+    let (mut estimator, history) = match start {
+        Start::Reset(pose) => {
+            info!("--reset: starting at {} on purpose", show(pose));
+            let mut e = estimator;
+            e.reset(pose);
+            (e, History::None)
+        }
+        Start::Resume { deadline, fallback } => {
+            match node.last_cached::<PoseEstimate>(deadline).await? {
+                Some(last) => {
+                    let (p, stamp_ns) = (last.msg.pose, last.msg.header.stamp_ns);
+                    info!(
+                        gaps = last.msg.gaps,
+                        "resuming from {} published at {:.3} s (the wheel states' clock)",
+                        show(p),
+                        seconds(stamp_ns)
+                    );
+                    // The wheel states since that pose are in the publisher's cache.
+                    let depth = Recovery::of(WheelState::TOPIC).map_or(1, |r| r.cache_samples());
+                    (estimator.resume_from(&last.msg, seconds(stamp_ns)), History::Last(depth))
+                }
+                None => {
+                    info!("no pose published before: starting at {}", show(fallback));
+                    let mut e = estimator;
+                    e.reset(fallback);
+                    (e, History::None)
+                }
+            }
+        }
+    };
+    let mut wheels = node.advanced_subscriber::<WheelState>(history).await?;
+    let poses = node.advanced_publisher::<PoseEstimate>().await?;
     let shutdown = omni_runtime::shutdown_signal();
     tokio::pin!(shutdown);
-    let mut rebaselines = 0;
+    let (mut rebaselines, mut gaps) = (estimator.rebaselines(), estimator.gaps().count());
     loop {
-        let sample = tokio::select! {
+        let delivery = tokio::select! {
             _ = &mut shutdown => return Ok(()),
-            s = wheels.recv() => match s { Some(s) => s, None => return Ok(()) },
+            d = wheels.recv() => match d { Some(d) => d, None => return Ok(()) },
+        };
+        let sample = match delivery {
+            Delivery::Sample(s) => s,
+            Delivery::Missed(m) => {
+                warn!(
+                    source = %m.source,
+                    count = m.count,
+                    "wheel states lost for good (no longer in the publisher's cache)"
+                );
+                estimator.on_missed(m.count);
+                continue;
+            }
         };
         // Intervals come from the sender's own stamps: one clock, so they are exact, and the
         // difference between two machines' clocks never enters.
-        let stamp_s = sample.msg.header.stamp_ns as f64 * 1e-9;
-        let pose = estimator.on_wheels(&sample.msg, stamp_s);
+        let stamp_ns = sample.msg.header.stamp_ns;
+        let pose = estimator.on_wheels(&sample.msg, seconds(stamp_ns));
+        if estimator.stamp_s().is_none() {
+            // History from before the pose resumed from: already in it.
+            continue;
+        }
+        if estimator.gaps().count() != gaps {
+            gaps = estimator.gaps().count();
+            warn!(
+                gaps,
+                last_gap_s = estimator.gaps().last_s(),
+                "a gap in the wheel states that recovery could not fill: bridged by the \
+                 cumulative wheel angles (the path in it approximated)"
+            );
+        }
         if estimator.rebaselines() != rebaselines {
             rebaselines = estimator.rebaselines();
             warn!(
@@ -30,6 +116,6 @@ pub async fn run(node: &Node, mut estimator: Estimator) -> Result<()> {
                 "wheel state interval out of range: re-baselined (sender restarted or samples lost)"
             );
         }
-        poses.put(pose).await?;
+        poses.put_stamped(pose, stamp_ns).await?;
     }
 }

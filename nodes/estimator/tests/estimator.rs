@@ -172,3 +172,98 @@ fn advance_to_is_a_repeated_sample_and_reset_moves_the_pose() {
     a.reset(Pose2::new(5.0, 5.0, 0.0));
     assert_eq!(a.advance_to(2.0).pose, Pose2::new(5.0, 5.0, 0.0), "at rest after the zero sample");
 }
+
+#[test]
+fn lost_samples_are_one_gap_each_and_bridged_by_the_angles() {
+    let fwd = Twist2::new(0.2, 0.0, 0.0);
+    let mut e = Estimator::new(G, Pose2::default());
+    let mut w = Wheels::default();
+    e.on_wheels(&w.sample(fwd, 0.0), 0.0);
+    let p = e.on_wheels(&w.sample(fwd, 0.02), 0.02);
+    assert_eq!((p.gaps, p.last_gap_s), (0, 0.0));
+    // Four samples published and lost (sequence numbers skip): the angles still carry them.
+    for i in 2..6 {
+        w.sample(fwd, 0.02 * f64::from(i));
+    }
+    let p = e.on_wheels(&w.sample(fwd, 0.12), 0.12);
+    assert!(close(p.pose, Pose2::new(0.024, 0.0, 0.0), 1e-12), "{p:?}");
+    assert_eq!(p.gaps, 1);
+    assert!((p.last_gap_s - 0.1).abs() < 1e-12);
+    // A miss event and its skip: one gap.
+    e.on_missed(2);
+    w.sample(fwd, 0.14);
+    w.sample(fwd, 0.16);
+    let p = e.on_wheels(&w.sample(fwd, 0.18), 0.18);
+    assert_eq!(p.gaps, 2);
+    assert!(close(p.pose, Pose2::new(0.036, 0.0, 0.0), 1e-12), "{p:?}");
+    // Silent for 0.6 s (no skip the sequence numbers show): a gap, bridged.
+    let p = e.on_wheels(&w.sample(fwd, 0.78), 0.78);
+    assert_eq!(p.gaps, 3);
+    assert!((p.last_gap_s - 0.6).abs() < 1e-12);
+    assert!(close(p.pose, Pose2::new(0.156, 0.0, 0.0), 1e-12), "{p:?}");
+    // Beyond the longest interval integrated: a gap and a re-baseline, nothing integrated.
+    let p = e.on_wheels(&w.sample(fwd, 3.78), 3.78);
+    assert_eq!((p.gaps, e.rebaselines()), (4, 1));
+    assert!((p.last_gap_s - 3.0).abs() < 1e-12);
+    assert!(close(p.pose, Pose2::new(0.156, 0.0, 0.0), 1e-12), "{p:?}");
+}
+
+#[test]
+fn a_restarted_sender_never_integrates_a_jump() {
+    let fwd = Twist2::new(0.2, 0.0, 0.0);
+    let mut e = Estimator::new(G, Pose2::default());
+    let mut w = Wheels::default();
+    for i in 0..50 {
+        e.on_wheels(&w.sample(fwd, 0.02 * f64::from(i)), 0.02 * f64::from(i));
+    }
+    let before = e.estimate().pose;
+    // The bridge restarts 0.1 s later: angles and sequence numbers from zero.
+    let mut again = Wheels::default();
+    let p = e.on_wheels(&again.sample(fwd, 1.08), 1.08);
+    assert!(close(p.pose, before, 1e-12), "{p:?} vs {before:?}");
+    assert_eq!((e.rebaselines(), p.gaps), (1, 0), "a restart is not a gap");
+    let p = e.on_wheels(&again.sample(fwd, 1.1), 1.1);
+    assert!(close(p.pose, Pose2::new(before.x + 0.004, 0.0, 0.0), 1e-12), "{p:?}");
+}
+
+#[test]
+fn resuming_skips_what_the_pose_holds_and_integrates_the_rest() {
+    let turn = Twist2::new(0.1, 0.05, 0.4);
+    let mut w = Wheels::default();
+    let mut first = Estimator::new(G, Pose2::default());
+    let mut history = Vec::new();
+    for i in 0..100 {
+        let t = 0.02 * f64::from(i);
+        let s = w.sample(turn, t);
+        history.push((s, t));
+        first.on_wheels(&s, t);
+    }
+    // The first estimator published its pose at sample 60, then died.
+    let mut died = Estimator::new(G, Pose2::default());
+    for (s, t) in &history[..=60] {
+        died.on_wheels(s, *t);
+    }
+    let mut last = died.estimate();
+    last.gaps = 2;
+    last.last_gap_s = 0.5;
+    // The new one replays the cache's history (samples 20..100).
+    let mut resumed = Estimator::new(G, Pose2::default()).resume_from(&last, history[60].1);
+    for (s, t) in &history[20..60] {
+        resumed.on_wheels(s, *t);
+        assert_eq!(resumed.stamp_s(), None, "older than the pose: skipped");
+    }
+    for (s, t) in &history[60..] {
+        resumed.on_wheels(s, *t);
+    }
+    let (a, b) = (resumed.estimate(), first.estimate());
+    assert!(close(a.pose, b.pose, 1e-9), "{a:?} vs {b:?}");
+    assert_eq!((a.gaps, a.last_gap_s), (2, 0.5), "counts carried on, no new gap");
+
+    // The sample the pose was integrated through is gone from the cache: a gap up to the
+    // first one there is, from the pose resumed.
+    let mut late = Estimator::new(G, Pose2::default()).resume_from(&last, history[60].1);
+    late.on_wheels(&history[70].0, history[70].1);
+    let p = late.on_wheels(&history[71].0, history[71].1);
+    assert_eq!(p.gaps, 3);
+    assert!((p.last_gap_s - 0.2).abs() < 1e-9, "{}", p.last_gap_s);
+}

@@ -1,5 +1,6 @@
 //! The bridge's Zenoh shell: `cmd/**` in, `state/wheels` and `state/bridge` out, the
-//! [`SerialBridge`] in between.
+//! [`SerialBridge`] in between. `state/wheels` is an advanced (cached, recoverable) stream, and
+//! the newest `state/pose` is kept here for an estimator that restarts.
 //!
 //! Commands are taken raw in Zenoh's own callback (no queue) and go straight to the bridge's
 //! intake (the one the simulator shares), which decodes them and writes at once when the link
@@ -49,7 +50,11 @@ pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
     let (store, latched) =
         LatchStore::open(&setup.state_dir).context("the e-stop latch cannot be kept")?;
     let clock = *node.clock();
-    let wheels = node.publisher::<WheelState>().await?;
+    // Cached, so an estimator across a router restart or a cut link recovers every sample.
+    let wheels = node.advanced_publisher::<WheelState>().await?;
+    // The newest pose the estimator published, for an estimator that restarts (its own
+    // cache dies with it): beside the wheels, the process that outlives it.
+    let _last_pose = node.keeper::<omni_protocol::PoseEstimate>().await?;
     let statuses = node.publisher::<BridgeStatus>().await?;
     // Each report is stamped where it is made, right after its duties were written, and
     // published from here: the stamp says when the wheels were told, whenever it is sent.

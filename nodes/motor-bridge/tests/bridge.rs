@@ -183,6 +183,8 @@ fn garbage() -> Vec<(Vec<u8>, &'static str)> {
         header: Header::default(),
         pose: Pose2::new(1.0, 2.0, 3.0),
         twist: Twist2::ZERO,
+        gaps: 0,
+        last_gap_s: 0.0,
     });
     let valid = twist(Twist2::new(0.3, 0.0, 0.0));
     vec![

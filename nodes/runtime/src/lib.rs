@@ -6,9 +6,15 @@
 //! * [`Node`]: a session + the robot's name + a liveliness token + typed publishers and
 //!   subscribers ([`pubsub`], [`subscription`]) whose message type fixes key, encoding,
 //!   codec and QoS ([`qos`]: one table for every topic).
+//! * Advanced (recoverable) streams: [`Node::advanced_publisher`] (zenoh-ext's
+//!   `AdvancedPublisher`: a cache sized by [`Recovery`], miss detection, a heartbeat) and
+//!   [`Node::advanced_subscriber`] ([`AdvancedSubscriber`]: recovery of missed samples, a
+//!   [`Missed`] event for what is lost for good, optional [`History`]); [`Keeper`] and
+//!   [`Node::last_cached`] for the newest sample of a stream whose publisher died.
 //! * [`clock`], [`shutdown`], [`logging`]: monotonic time for the cores, the stop signals,
 //!   `tracing` with `RUST_LOG` and [`RateLimit`]ed warnings.
 
+mod advanced;
 pub mod args;
 pub mod clock;
 pub mod liveliness;
@@ -20,12 +26,13 @@ pub mod session;
 pub mod shutdown;
 pub mod subscription;
 
+pub use advanced::{AdvancedSubscriber, AdvancedSubscription, Delivery, History, Keeper, Missed};
 pub use args::{CommonArgs, Mode, ZenohArgs};
 pub use clock::Clock;
 pub use logging::{RateLimit, log_limited};
 pub use node::Node;
-pub use pubsub::{Latest, Publisher, RawPublisher, Received, Subscriber, SubscriberStats};
-pub use qos::Qos;
+pub use pubsub::{Caching, Latest, Publisher, RawPublisher, Received, Subscriber, SubscriberStats};
+pub use qos::{Qos, Recovery};
 pub use shutdown::shutdown_signal;
 pub use subscription::{RawSample, Subscription};
 

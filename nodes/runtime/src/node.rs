@@ -7,11 +7,12 @@ use omni_protocol::RobotName;
 use omni_protocol::codec::{DecodeError, Message};
 use tracing::info;
 
+use crate::advanced::{AdvancedSubscriber, History, Keeper};
 use crate::args::CommonArgs;
 use crate::clock::Clock;
 use crate::liveliness;
-use crate::pubsub::{Publisher, RawPublisher};
-use crate::qos::Qos;
+use crate::pubsub::{Caching, Publisher, RawPublisher};
+use crate::qos::{Qos, Recovery};
 use crate::session;
 use crate::subscription::{Latest, RawSample, Received, Subscriber, Subscription};
 
@@ -62,6 +63,39 @@ impl Node {
     /// A publisher of `T` on this robot's topic for `T`.
     pub async fn publisher<T: Message>(&self) -> Result<Publisher<T>> {
         Publisher::declare(&self.session, self.robot.key(T::TOPIC), self.clock).await
+    }
+
+    /// An advanced publisher of `T` on this robot's topic for `T`: the same typed API, plus a
+    /// cache of [`Recovery::of`] its topic (which must be a state stream), miss detection and a
+    /// heartbeat, so [`Node::advanced_subscriber`]s recover what a router restart or a cut link
+    /// lost.
+    pub async fn advanced_publisher<T: Message>(&self) -> Result<Publisher<T>> {
+        let recovery = Recovery::of(T::TOPIC)
+            .ok_or_else(|| anyhow!("{} is not a recoverable stream (qos::Recovery)", T::TOPIC))?;
+        let key = self.robot.key(T::TOPIC);
+        Publisher::declare_advanced(&self.session, key, self.clock, Caching::Stream(recovery)).await
+    }
+
+    /// Every sample of `T` in order, what was missed recovered from the publishers' caches,
+    /// what could not be reported; `history` of the caches first.
+    pub async fn advanced_subscriber<T: Message>(
+        &self,
+        history: History,
+    ) -> Result<AdvancedSubscriber<T>> {
+        let key = self.robot.key(T::TOPIC).to_string();
+        AdvancedSubscriber::declare(&self.session, &key, history).await
+    }
+
+    /// The newest `T` a cache on this robot's topic holds (a live publisher's or a
+    /// [`Keeper`]'s), waiting at most `deadline`; `None` if nobody answered.
+    pub async fn last_cached<T: Message>(&self, deadline: Duration) -> Result<Option<Received<T>>> {
+        let key = self.robot.key(T::TOPIC).to_string();
+        crate::advanced::last_cached(&self.session, &key, deadline).await
+    }
+
+    /// Keeps the newest `T` others publish on this robot's topic for [`Node::last_cached`].
+    pub async fn keeper<T: Message>(&self) -> Result<Keeper<T>> {
+        Keeper::declare(&self.session, self.robot.key(T::TOPIC), self.clock).await
     }
 
     /// A publisher of `T` as command source `source` (`cmd/twist/<source>`).

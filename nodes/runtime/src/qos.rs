@@ -1,5 +1,6 @@
 //! How each kind of message travels: congestion control, priority and express, per topic, in
-//! one place. Every publisher the runtime declares (typed or raw) takes its QoS from here.
+//! one place. Every publisher the runtime declares (typed or raw) takes its QoS from here, and
+//! every advanced (recoverable) stream its cache depth ([`Recovery`]).
 
 use omni_protocol::{Key, Topic};
 use zenoh::qos::{CongestionControl, Priority};
@@ -58,6 +59,42 @@ impl Qos {
     }
 }
 
+/// How much of an advanced stream ([`crate::AdvancedPublisher`]) its publisher keeps for
+/// subscribers that missed samples: its rate while it moves and the longest outage (a router
+/// restart, a cut link) it promises to recover from. The cache depth follows from the two.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Recovery {
+    /// Samples per second at the stream's fastest (the wheels moving).
+    pub rate_hz: f64,
+    /// The longest outage every sample of which is recovered afterwards, seconds.
+    pub outage_s: f64,
+}
+
+impl Recovery {
+    /// The longest outage promised on every state stream: a router restart takes about 2 s,
+    /// a Wi-Fi roam or a cut link a few; 6 s leaves a margin over the 5 s the issue asks for.
+    pub const OUTAGE_S: f64 = 6.0;
+    /// How often a publisher says which sample is its newest (only when it changed), so a
+    /// subscriber notices the last samples of a burst were missed.
+    pub const HEARTBEAT: std::time::Duration = std::time::Duration::from_millis(500);
+
+    /// The recovery of `topic`'s stream, if it is one (the state streams). `state/wheels` and
+    /// `state/pose` (one pose per wheel state) come at 50 Hz while the robot moves.
+    pub const fn of(topic: Topic) -> Option<Recovery> {
+        match topic {
+            Topic::StateWheels | Topic::StatePose => {
+                Some(Recovery { rate_hz: 50.0, outage_s: Self::OUTAGE_S })
+            }
+            _ => None,
+        }
+    }
+
+    /// Samples the publisher's cache holds: rate x outage, rounded up (300 at 50 Hz for 6 s).
+    pub fn cache_samples(&self) -> usize {
+        (self.rate_hz * self.outage_s).ceil().max(1.0) as usize
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -75,5 +112,16 @@ mod tests {
         assert_eq!(Qos::of_key("omni/r1/cmd/estop_release"), Qos::ESTOP);
         assert_eq!(Qos::ESTOP.priority, Priority::RealTime);
         assert_eq!(Qos::of_key("somewhere/else"), Qos::STATE);
+    }
+
+    #[test]
+    fn state_streams_keep_at_least_five_seconds() {
+        for topic in [Topic::StateWheels, Topic::StatePose] {
+            let r = Recovery::of(topic).expect("a state stream is recoverable");
+            assert!(r.outage_s >= 5.0);
+            assert!(r.cache_samples() >= 250, "{topic:?}: {}", r.cache_samples());
+        }
+        assert_eq!(Recovery::of(Topic::StateWheels).map(|r| r.cache_samples()), Some(300));
+        assert_eq!(Recovery::of(Topic::CmdTwist), None);
     }
 }

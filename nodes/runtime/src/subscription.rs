@@ -19,7 +19,7 @@ use crate::logging::RateLimit;
 
 /// One sample as it arrived, not decoded yet.
 pub struct RawSample<'a> {
-    sample: &'a Sample,
+    pub(crate) sample: &'a Sample,
     /// Local monotonic receive time (staleness is judged on this, never the sender's stamp).
     pub received: Instant,
 }
@@ -71,6 +71,8 @@ pub struct SubscriberStats {
     pub undecodable: AtomicU64,
     /// Samples a full queue could not take (FIFO subscribers only).
     pub overflowed: AtomicU64,
+    /// Samples an advanced subscriber knows it missed and could not recover.
+    pub missed: AtomicU64,
     first_logged: AtomicBool,
 }
 
@@ -83,6 +85,9 @@ impl SubscriberStats {
     }
     pub fn overflowed(&self) -> u64 {
         self.overflowed.load(Ordering::Relaxed)
+    }
+    pub fn missed(&self) -> u64 {
+        self.missed.load(Ordering::Relaxed)
     }
 }
 
@@ -143,24 +148,7 @@ impl Subscription {
         on_msg: impl Fn(Received<T>, &SubscriberStats) + Send + Sync + 'static,
         on_undecodable: impl Fn(&RawSample<'_>, &DecodeError) + Send + Sync + 'static,
     ) -> Result<Self> {
-        let expected = Encoding::from(T::ENCODING);
-        let k = key.to_owned();
-        Self::raw_counted(session, key, stats, move |sample, stats| {
-            match sample.decode::<T>(&expected) {
-                Ok(msg) => {
-                    stats.received.fetch_add(1, Ordering::Relaxed);
-                    if !stats.first_logged.swap(true, Ordering::Relaxed) {
-                        info!(key = %k, "first message");
-                    }
-                    on_msg(Received { msg, received: sample.received }, stats);
-                }
-                Err(err) => {
-                    stats.undecodable.fetch_add(1, Ordering::Relaxed);
-                    on_undecodable(&sample, &err);
-                }
-            }
-        })
-        .await
+        Self::raw_counted(session, key, stats, decoder(key, on_msg, on_undecodable)).await
     }
 
     /// Stops the subscription and waits until Zenoh has: no callback runs after this.
@@ -170,6 +158,30 @@ impl Subscription {
 
     pub fn stats(&self) -> &Arc<SubscriberStats> {
         &self.stats
+    }
+}
+
+/// The decoding step every typed subscription (plain or advanced) puts in front of its
+/// handler: counts, logs the first message, and hands over a decoded `T` or the error.
+pub(crate) fn decoder<T: Message>(
+    key: &str,
+    on_msg: impl Fn(Received<T>, &SubscriberStats) + Send + Sync + 'static,
+    on_undecodable: impl Fn(&RawSample<'_>, &DecodeError) + Send + Sync + 'static,
+) -> impl Fn(RawSample<'_>, &SubscriberStats) + Send + Sync + 'static {
+    let expected = Encoding::from(T::ENCODING);
+    let k = key.to_owned();
+    move |sample, stats| match sample.decode::<T>(&expected) {
+        Ok(msg) => {
+            stats.received.fetch_add(1, Ordering::Relaxed);
+            if !stats.first_logged.swap(true, Ordering::Relaxed) {
+                info!(key = %k, "first message");
+            }
+            on_msg(Received { msg, received: sample.received }, stats);
+        }
+        Err(err) => {
+            stats.undecodable.fetch_add(1, Ordering::Relaxed);
+            on_undecodable(&sample, &err);
+        }
     }
 }
 
@@ -193,7 +205,7 @@ pub struct Subscriber<T: Message> {
 }
 
 /// How many samples a FIFO subscriber holds before it drops (and counts) new ones.
-const FIFO_DEPTH: usize = 4096;
+pub(crate) const FIFO_DEPTH: usize = 4096;
 
 impl<T: Message> Subscriber<T> {
     pub(crate) async fn declare(session: &zenoh::Session, key: &str) -> Result<Self> {

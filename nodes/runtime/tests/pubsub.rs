@@ -39,6 +39,8 @@ fn pose(x: f64) -> PoseEstimate {
         header: Header::default(),
         pose: omni_protocol::Pose2 { x, ..Default::default() },
         twist: Twist2::ZERO,
+        gaps: 0,
+        last_gap_s: 0.0,
     }
 }
 
@@ -113,6 +115,8 @@ async fn typed_pubsub_drops_garbage_and_keeps_only_the_newest_command() {
             header: Header::default(),
             pose: Default::default(),
             twist: Twist2::ZERO,
+            gaps: 0,
+            last_gap_s: 0.0,
         }),
     )
     .encoding(PoseEstimate::ENCODING)
@@ -212,8 +216,13 @@ async fn decoding_subscriptions_hand_over_bad_samples_and_raw_ones_see_every_key
         tokio::time::sleep(Duration::from_millis(20)).await;
         assert!(n < 500.0, "subscription never matched");
     }
-    let pose =
-        PoseEstimate { header: Header::default(), pose: Default::default(), twist: Twist2::ZERO };
+    let pose = PoseEstimate {
+        header: Header::default(),
+        pose: Default::default(),
+        twist: Twist2::ZERO,
+        gaps: 0,
+        last_gap_s: 0.0,
+    };
     let sent = poses.put(pose).await.unwrap();
     assert_eq!(sent.header.seq, 0, "the publisher stamps the header");
     let garbage =

@@ -97,6 +97,8 @@ impl SimulatorCore {
                 header: Header::default(),
                 pose: self.plant.pose(),
                 twist: self.plant.world_twist(),
+                gaps: 0,
+                last_gap_s: 0.0,
             },
         }
     }
@@ -116,6 +118,8 @@ impl SimulatorCore {
                 header: Header::default(),
                 pose: self.plant.pose(),
                 twist: self.plant.world_twist(),
+                gaps: 0,
+                last_gap_s: 0.0,
             },
         }
     }

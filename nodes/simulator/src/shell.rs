@@ -1,6 +1,8 @@
 //! The simulator's Zenoh shell: the plant on wall time at a fixed rate, obeying `cmd/**`
 //! through the motor bridge's own intake (same decoding, sources, deadman, e-stop), publishing
-//! `state/wheels` (what the bridge would), `state/bridge` and `sim/truth`.
+//! `state/wheels` (what the bridge would, through an advanced publisher whose cache lets the
+//! estimator recover what an outage lost), `state/bridge` and `sim/truth`. Like the bridge, it
+//! keeps the newest `state/pose` ([`omni_runtime::Keeper`]) for an estimator that restarts.
 //!
 //! Like the bridge, it slows to an idle rate while the wheels are stopped and no command is
 //! being obeyed (a parked robot should cost next to nothing), and is back at full rate on the
@@ -37,7 +39,8 @@ pub async fn run(node: &Node, core: SimulatorCore, rate_hz: f64, idle_rate_hz: f
         })
         .await?
     };
-    let wheels = node.publisher::<WheelState>().await?;
+    let wheels = node.advanced_publisher::<WheelState>().await?;
+    let _last_pose = node.keeper::<PoseEstimate>().await?;
     let statuses = node.publisher::<BridgeStatus>().await?;
     let truth = node.publisher_on::<PoseEstimate>(Topic::SimTruth).await?;
     let mut status_pacer = StatusPacer::new(StatusPacer::PERIOD_S);

@@ -5,6 +5,10 @@
 //! encodes and writes, so a slow disk never stalls Zenoh's receive path (which would make
 //! publishers drop). Chunks are flushed every [`FLUSH_EVERY`]: a recorder killed with -9 loses
 //! at most that much. Ctrl-C, SIGTERM or `--duration` finish the file properly.
+//!
+//! The subscriptions are advanced ones (zenoh-ext): samples of the state streams lost on the
+//! way (a router restart, a cut link) are recovered from their publishers' caches and recorded
+//! in order; what cannot be recovered is logged as a warning with its count.
 
 use std::collections::BTreeMap;
 use std::future::Future;
@@ -17,7 +21,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use omni_protocol::RobotName;
-use omni_runtime::{Subscription, ZenohArgs};
+use omni_runtime::{AdvancedSubscription, History, Missed, ZenohArgs};
 
 use omni_bag::{McapWriter, Stored};
 
@@ -122,14 +126,19 @@ async fn subscribe(
     session: &zenoh::Session,
     keys: &[String],
     tx: mpsc::Sender<Event>,
-) -> anyhow::Result<Vec<Subscription>> {
+) -> anyhow::Result<Vec<AdvancedSubscription>> {
     let mut subscriptions = Vec::new();
     for key in keys {
         let tx = tx.clone();
-        let sub = Subscription::raw(session, key, move |sample| {
+        let on_sample = move |sample: omni_runtime::RawSample<'_>| {
             let _ = tx.send(Event::Sample(RawSample::from_runtime(&sample)));
-        })
-        .await?;
+        };
+        let k = key.clone();
+        let on_missed = move |m: Missed| {
+            tracing::warn!(key = %k, source = %m.source, count = m.count, "samples lost for good: not recorded");
+        };
+        let sub =
+            AdvancedSubscription::raw(session, key, History::None, on_sample, on_missed).await?;
         subscriptions.push(sub);
     }
     Ok(subscriptions)

@@ -108,6 +108,8 @@ mod tests {
             header: Header::new(4, 5),
             pose: Pose2::new(1.0, 2.0, 0.5),
             twist: Twist2::ZERO,
+            gaps: 0,
+            last_gap_s: 0.0,
         };
         let good = sample(PoseEstimate::ENCODING, omni_protocol::encode(&p));
         let line = format_sample(&good, true);

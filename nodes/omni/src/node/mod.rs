@@ -70,20 +70,31 @@ pub struct EstimatorArgs {
     /// The robot (default: the built-in configs/robot.toml).
     #[arg(long, value_name = "FILE")]
     pub robot_config: Option<PathBuf>,
-    /// Where the robot starts: x,y,theta (m, m, rad).
+    /// Where the robot starts when no pose was published before: x,y,theta (m, m, rad).
     #[arg(long, value_name = "X,Y,THETA", default_value = "0,0,0", allow_hyphen_values = true)]
     pub initial_pose: String,
+    /// Start at the origin (or at X,Y,THETA: `--reset=X,Y,THETA`, the `=` because a value may
+    /// start with a minus) on purpose, not from the last published pose.
+    #[arg(long, value_name = "X,Y,THETA", num_args = 0..=1, require_equals = true,
+          default_missing_value = "0,0,0")]
+    pub reset: Option<String>,
     #[command(flatten)]
     pub common: CommonArgs,
 }
 
+/// Resumes from the last published `state/pose` unless `--reset` says where to start.
 pub fn run_estimator(args: EstimatorArgs) -> Result<()> {
+    use omni_estimator::shell::Start;
     omni_runtime::logging::init();
     let robot = configs::robot(args.robot_config.as_deref())?;
-    let initial = configs::parse_pose(&args.initial_pose)?;
-    let estimator = omni_estimator::Estimator::new(robot.geometry, initial);
+    let fallback = configs::parse_pose(&args.initial_pose)?;
+    let start = match &args.reset {
+        Some(pose) => Start::Reset(configs::parse_pose(pose)?),
+        None => Start::Resume { deadline: Start::RESUME_DEADLINE, fallback },
+    };
+    let estimator = omni_estimator::Estimator::new(robot.geometry, fallback);
     serve("estimator", &args.common, |node| async move {
-        omni_estimator::shell::run(&node, estimator).await.map(|()| node)
+        omni_estimator::shell::run(&node, estimator, start).await.map(|()| node)
     })
 }
 
