@@ -1,13 +1,13 @@
 //! Odometry across faults, with real processes (router, simulator, estimator, controller,
-//! planner): a restarted estimator resumes from the last published pose (or starts where
-//! `--reset` says), and a router restart loses nothing the simulator published (the
-//! estimator recovers it from the advanced publisher's cache). Each test its own port and
-//! robot name.
+//! planner, recorder): a restarted estimator resumes from the last published pose (or starts
+//! where `--reset` says), and a router restart loses nothing the simulator published (the
+//! estimator and `omni record` recover it from the advanced publisher's cache). Each test its
+//! own port and robot name.
 
 use std::time::Duration;
 
 use omni_mecanum::wrap_angle;
-use omni_protocol::{Pose2, PoseEstimate, Topic};
+use omni_protocol::{Pose2, PoseEstimate, Topic, WheelState};
 use omni_runtime::Node;
 use omni_tests::{Stack, spawn};
 
@@ -210,4 +210,43 @@ async fn a_router_restart_mid_course_loses_no_odometry() {
     let log = stack.proc("estimator").unwrap().log();
     assert!(!log.contains("re-baselined"), "{log}");
     watch.node.close("test").await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_router_restart_loses_no_wheel_state_in_the_recording() {
+    let mut stack = Stack::new("rec-blip");
+    let dir = omni_tests::workspace().join("target").join("omni-tests").join(&stack.robot);
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("blip.mcap");
+    stack.node("simulator", &[]);
+    stack.node("record", &["-o", out.to_str().unwrap(), "wheels"]);
+    let watch = Node::start("watch", &stack.client_args()).await.unwrap();
+    watch.wait_for(&["simulator", "record"], Duration::from_secs(20)).await.unwrap();
+    let mut wheels = watch.latest::<WheelState>().await.unwrap();
+    let seq = |w: &omni_runtime::Latest<WheelState>| w.peek().map_or(0, |r| r.msg.header.seq);
+    until("a few wheel states", Duration::from_secs(20), || seq(&wheels) >= 5).await;
+    stack.router.kill9();
+    let at_kill = seq(&wheels);
+    // The outage (not a wait for something): the simulator publishes into the void (5 Hz
+    // parked, so about ten samples).
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    stack.router = spawn("router", &["router", "--listen", &stack.endpoint()], &[]);
+    until("wheel states after the outage", Duration::from_secs(20), || {
+        wheels.take_new().is_some_and(|r| r.msg.header.seq > at_kill + 15)
+    })
+    .await;
+    let rec = stack.proc("record").unwrap();
+    rec.signal(libc::SIGTERM);
+    let status = rec.wait_exit(Duration::from_secs(20)).expect("the recorder exits on SIGTERM");
+    assert!(status.success(), "{}", rec.log());
+
+    let bytes = std::fs::read(&out).unwrap();
+    let seqs: Vec<u64> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| serde_json::from_slice::<WheelState>(&m.unwrap().data).unwrap().header.seq)
+        .collect();
+    assert!(seqs.last().is_some_and(|&s| s > at_kill + 15), "{seqs:?}");
+    assert!(seqs.first().is_some_and(|&s| s < at_kill), "{seqs:?}");
+    assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "a gap in the recording: {seqs:?}");
+    watch.close("test").await;
 }

@@ -40,12 +40,15 @@ fn show(p: Pose2) -> String {
 
 /// Picks the start, then integrates until a stop signal.
 pub async fn run(node: &Node, estimator: Estimator, start: Start) -> Result<()> {
-    let (mut estimator, history) = match start {
+    // Subscribed before anything else: a fresh or reset estimator integrates every wheel state
+    // from its liveliness token on (whoever waits for it may publish at once), none before.
+    let live = node.advanced_subscriber::<WheelState>(History::None).await?;
+    let (mut estimator, mut wheels) = match start {
         Start::Reset(pose) => {
             info!("--reset: starting at {} on purpose", show(pose));
             let mut e = estimator;
             e.reset(pose);
-            (e, History::None)
+            (e, live)
         }
         Start::Resume { deadline, fallback } => {
             match node.last_cached::<PoseEstimate>(deadline).await? {
@@ -57,20 +60,22 @@ pub async fn run(node: &Node, estimator: Estimator, start: Start) -> Result<()> 
                         show(p),
                         seconds(stamp_ns)
                     );
-                    // The wheel states since that pose are in the publisher's cache.
+                    // The wheel states since that pose are in the publisher's cache: a
+                    // subscription with history replaces the live-only one.
                     let depth = Recovery::of(WheelState::TOPIC).map_or(1, |r| r.cache_samples());
-                    (estimator.resume_from(&last.msg, seconds(stamp_ns)), History::Last(depth))
+                    let wheels = node.advanced_subscriber(History::Last(depth)).await?;
+                    drop(live);
+                    (estimator.resume_from(&last.msg, seconds(stamp_ns)), wheels)
                 }
                 None => {
                     info!("no pose published before: starting at {}", show(fallback));
                     let mut e = estimator;
                     e.reset(fallback);
-                    (e, History::None)
+                    (e, live)
                 }
             }
         }
     };
-    let mut wheels = node.advanced_subscriber::<WheelState>(history).await?;
     let poses = node.advanced_publisher::<PoseEstimate>().await?;
     let shutdown = omni_runtime::shutdown_signal();
     tokio::pin!(shutdown);
@@ -100,17 +105,20 @@ pub async fn run(node: &Node, estimator: Estimator, start: Start) -> Result<()> 
             // History from before the pose resumed from: already in it.
             continue;
         }
-        if estimator.gaps().count() != gaps {
-            gaps = estimator.gaps().count();
+        let gap = estimator.gaps().count() != gaps;
+        let rebaselined = estimator.rebaselines() != rebaselines;
+        (gaps, rebaselines) = (estimator.gaps().count(), estimator.rebaselines());
+        let last_gap_s = estimator.gaps().last_s();
+        if gap && rebaselined {
+            warn!(gaps, last_gap_s, "a gap in the wheel states too long to bridge: re-baselined");
+        } else if gap {
             warn!(
                 gaps,
-                last_gap_s = estimator.gaps().last_s(),
+                last_gap_s,
                 "a gap in the wheel states that recovery could not fill: bridged by the \
                  cumulative wheel angles (the path in it approximated)"
             );
-        }
-        if estimator.rebaselines() != rebaselines {
-            rebaselines = estimator.rebaselines();
+        } else if rebaselined {
             warn!(
                 rebaselines,
                 "wheel state interval out of range: re-baselined (sender restarted or samples lost)"

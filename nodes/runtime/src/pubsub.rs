@@ -54,15 +54,25 @@ impl RawPublisher {
         encoding: Encoding,
         qos: Qos,
     ) -> Result<Self> {
-        let inner = session
+        let inner = Self::builder(session, key, encoding, qos)
+            .await
+            .map_err(|e| anyhow!("cannot declare publisher on {key}: {e}"))?;
+        Ok(Self { inner: Inner::Plain(inner), key: key.to_owned() })
+    }
+
+    /// The one publisher configuration both kinds start from: key, encoding, QoS.
+    fn builder<'a>(
+        session: &'a zenoh::Session,
+        key: &str,
+        encoding: Encoding,
+        qos: Qos,
+    ) -> zenoh::pubsub::PublisherBuilder<'a, 'static> {
+        session
             .declare_publisher(key.to_owned())
             .encoding(encoding)
             .congestion_control(qos.congestion_control)
             .priority(qos.priority)
             .express(qos.express)
-            .await
-            .map_err(|e| anyhow!("cannot declare publisher on {key}: {e}"))?;
-        Ok(Self { inner: Inner::Plain(inner), key: key.to_owned() })
     }
 
     /// An advanced publisher (zenoh-ext): same key, encoding and QoS, plus what `caching`
@@ -76,12 +86,7 @@ impl RawPublisher {
         caching: Caching,
     ) -> Result<Self> {
         use zenoh_ext::{AdvancedPublisherBuilderExt as _, CacheConfig, MissDetectionConfig};
-        let plain = session
-            .declare_publisher(key.to_owned())
-            .encoding(encoding)
-            .congestion_control(qos.congestion_control)
-            .priority(qos.priority)
-            .express(qos.express);
+        let plain = Self::builder(session, key, encoding, qos);
         let declared = match caching {
             Caching::Stream(recovery) => {
                 plain

@@ -4,28 +4,11 @@
 
 use std::time::{Duration, Instant};
 
-use omni_protocol::{Pose2, PoseEstimate, RobotName, Twist2};
-use omni_runtime::{CommonArgs, Delivery, History, Mode, Node, ZenohArgs};
+use omni_protocol::{Pose2, PoseEstimate, Twist2};
+use omni_runtime::{Delivery, History, Node};
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
-
-async fn router(port: u16) -> zenoh::Session {
-    let args = ZenohArgs {
-        mode: Some(Mode::Router),
-        listen: vec![format!("tcp/127.0.0.1:{port}")],
-        ..Default::default()
-    };
-    omni_runtime::session::open(&args).await.unwrap()
-}
-
-fn client(port: u16, robot: &str) -> CommonArgs {
-    CommonArgs {
-        robot: RobotName::new(robot).unwrap(),
-        zenoh: ZenohArgs { connect: vec![format!("tcp/127.0.0.1:{port}")], ..Default::default() },
-    }
-}
+mod common;
+use common::{client, free_port, router};
 
 fn pose(x: f64) -> PoseEstimate {
     PoseEstimate::new(Pose2::new(x, 0.0, 0.0), Twist2::ZERO)
@@ -127,5 +110,49 @@ async fn a_keeper_answers_for_a_dead_publisher_and_sends_nothing() {
     for n in [again, wheels, watcher, other] {
         n.close("test").await;
     }
+    r.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn what_the_cache_no_longer_holds_is_one_miss_event_with_its_count() {
+    let port = free_port();
+    let r = router(port).await;
+    let a = Node::start("a", &client(port, "adv4")).await.unwrap();
+    let b = Node::start("b", &client(port, "adv4")).await.unwrap();
+    let poses = a.advanced_publisher::<PoseEstimate>().await.unwrap();
+    let mut sub = b.advanced_subscriber::<PoseEstimate>(History::None).await.unwrap();
+    assert!(poses.wait_for_subscriber(Duration::from_secs(10)).await);
+    poses.put(pose(0.0)).await.unwrap();
+    assert_eq!(next_sample(&mut sub).await.header.seq, 0);
+    let depth = omni_runtime::Recovery::of(omni_protocol::Topic::StatePose).unwrap();
+    let depth = depth.cache_samples() as u64;
+    // 100 more than the cache holds go nowhere.
+    r.close().await.unwrap();
+    for i in 1..=depth + 100 {
+        poses.put(pose(i as f64)).await.unwrap();
+    }
+    let r = router(port).await;
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let (mut missed, mut got) = (Vec::new(), Vec::new());
+    let mut i = depth + 101;
+    while got.last().is_none_or(|&s| s < depth + 101) {
+        assert!(Instant::now() < deadline, "missed {missed:?}, got {} samples", got.len());
+        poses.put(pose(i as f64)).await.unwrap();
+        i += 1;
+        while let Some(d) = sub.try_recv() {
+            match d {
+                Delivery::Sample(s) => got.push(s.msg.header.seq),
+                Delivery::Missed(m) => missed.push((m.count, got.len())),
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert_eq!(missed.len(), 1, "{missed:?}");
+    assert_eq!(missed[0], (100, 0), "the 100 oldest, reported before what was recovered");
+    assert_eq!(sub.stats().missed(), 100);
+    assert_eq!(got[0], 101, "then the cache's {depth}, in order");
+    assert!(got.windows(2).all(|w| w[1] == w[0] + 1), "in order");
+    a.close("test").await;
+    b.close("test").await;
     r.close().await.unwrap();
 }

@@ -4,27 +4,10 @@
 use std::time::{Duration, Instant};
 
 use omni_protocol::{Header, Message, PoseEstimate, RobotName, Twist2, TwistCmd, encode};
-use omni_runtime::{CommonArgs, Mode, Node, ZenohArgs};
+use omni_runtime::Node;
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
-
-async fn router(port: u16) -> zenoh::Session {
-    let args = ZenohArgs {
-        mode: Some(Mode::Router),
-        listen: vec![format!("tcp/127.0.0.1:{port}")],
-        ..Default::default()
-    };
-    omni_runtime::session::open(&args).await.unwrap()
-}
-
-fn client(port: u16, robot: &str) -> CommonArgs {
-    CommonArgs {
-        robot: RobotName::new(robot).unwrap(),
-        zenoh: ZenohArgs { connect: vec![format!("tcp/127.0.0.1:{port}")], ..Default::default() },
-    }
-}
+mod common;
+use common::{client, free_port, router};
 
 async fn eventually(what: &str, mut f: impl FnMut() -> bool) {
     let deadline = Instant::now() + Duration::from_secs(10);

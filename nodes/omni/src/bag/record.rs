@@ -6,9 +6,12 @@
 //! publishers drop). Chunks are flushed every [`FLUSH_EVERY`]: a recorder killed with -9 loses
 //! at most that much. Ctrl-C, SIGTERM or `--duration` finish the file properly.
 //!
-//! The subscriptions are advanced ones (zenoh-ext): samples of the state streams lost on the
-//! way (a router restart, a cut link) are recovered from their publishers' caches and recorded
-//! in order; what cannot be recovered is logged as a warning with its count.
+//! Samples of advanced publishers (the state streams: numbered by their source) come through
+//! an advanced subscription (zenoh-ext): lost on the way (a router restart, a cut link), they
+//! are recovered from their publishers' caches and recorded in order; what cannot be recovered
+//! is logged as a warning with its count. Every other sample comes through a plain
+//! subscription: an advanced one orders un-numbered samples by the router's timestamps and
+//! drops any that arrive out of that order (several publishers through one router).
 
 use std::collections::BTreeMap;
 use std::future::Future;
@@ -21,7 +24,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use omni_protocol::RobotName;
-use omni_runtime::{AdvancedSubscription, History, Missed, ZenohArgs};
+use omni_runtime::{AdvancedSubscription, History, Missed, Subscription, ZenohArgs};
 
 use omni_bag::{McapWriter, Stored};
 
@@ -121,25 +124,44 @@ fn write_loop(
     Ok(summary)
 }
 
+/// The two subscriptions of one key expression (see the module docs).
+struct Recording {
+    numbered: AdvancedSubscription,
+    plain: Subscription,
+}
+
+fn numbered(sample: &omni_runtime::RawSample<'_>) -> bool {
+    sample.zenoh().source_info().is_some()
+}
+
 /// Every sample on `keys` goes to the writer thread, copied and stamped in the callback.
 async fn subscribe(
     session: &zenoh::Session,
     keys: &[String],
     tx: mpsc::Sender<Event>,
-) -> anyhow::Result<Vec<AdvancedSubscription>> {
+) -> anyhow::Result<Vec<Recording>> {
     let mut subscriptions = Vec::new();
     for key in keys {
-        let tx = tx.clone();
+        let to_writer = tx.clone();
         let on_sample = move |sample: omni_runtime::RawSample<'_>| {
-            let _ = tx.send(Event::Sample(RawSample::from_runtime(&sample)));
+            if numbered(&sample) {
+                let _ = to_writer.send(Event::Sample(RawSample::from_runtime(&sample)));
+            }
         };
         let k = key.clone();
         let on_missed = move |m: Missed| {
             tracing::warn!(key = %k, source = %m.source, count = m.count, "samples lost for good: not recorded");
         };
-        let sub =
+        let numbered_sub =
             AdvancedSubscription::raw(session, key, History::None, on_sample, on_missed).await?;
-        subscriptions.push(sub);
+        let to_writer = tx.clone();
+        let plain = Subscription::raw(session, key, move |sample| {
+            if !numbered(&sample) {
+                let _ = to_writer.send(Event::Sample(RawSample::from_runtime(&sample)));
+            }
+        })
+        .await?;
+        subscriptions.push(Recording { numbered: numbered_sub, plain });
     }
     Ok(subscriptions)
 }
@@ -203,7 +225,8 @@ pub async fn record(
     };
     drop(token);
     for sub in subscribers {
-        let _ = sub.undeclare().await;
+        let _ = sub.numbered.undeclare().await;
+        let _ = sub.plain.undeclare().await;
     }
     let _ = tx.send(Event::Stop);
     drop(tx);
