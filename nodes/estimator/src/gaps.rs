@@ -3,8 +3,10 @@
 //!
 //! One interval between two samples of the same sender is one gap at most, whatever told us:
 //! a sequence number that skipped, a miss event from the subscription (samples lost for good),
-//! or a stamp interval beyond the expected period (the sender was silent, or its samples went
-//! nowhere before its sequence numbers could say so).
+//! or a stamp interval beyond the expected period while the wheels turned (the sender was
+//! silent, or its samples went nowhere before its sequence numbers could say so). A long
+//! interval over which no wheel turned loses nothing: the bridge and the simulator publish at
+//! 5 Hz while parked, and a loaded machine stretches that.
 
 /// The gap bookkeeping of one estimator.
 #[derive(Debug, Clone, PartialEq)]
@@ -37,12 +39,13 @@ impl Gaps {
     }
 
     /// The interval `dt_s` between two samples of one sender whose sequence numbers differ by
-    /// `seq_step` (1 when none was skipped): whether it is a gap (then counted).
-    pub fn on_interval(&mut self, dt_s: f64, seq_step: u64) -> bool {
+    /// `seq_step` (1 when none was skipped), over which a wheel turned (`moved`) or none did:
+    /// whether it is a gap (then counted).
+    pub fn on_interval(&mut self, dt_s: f64, seq_step: u64, moved: bool) -> bool {
         let gap = seq_step > 1
             || self.pending_missed > 0
             || dt_s.is_nan()
-            || dt_s > self.expected_period_s;
+            || (moved && dt_s > self.expected_period_s);
         self.pending_missed = 0;
         if gap {
             self.on_unfilled(dt_s);
@@ -89,19 +92,22 @@ mod tests {
     #[test]
     fn one_gap_per_interval_whatever_says_so() {
         let mut g = Gaps::default();
-        assert!(!g.on_interval(0.02, 1));
-        assert!(!g.on_interval(0.2, 1), "the parked rate is not a gap");
-        assert!(g.on_interval(0.02, 4), "three samples skipped");
+        assert!(!g.on_interval(0.02, 1, true));
+        assert!(!g.on_interval(0.2, 1, true), "the parked rate is not a gap");
+        assert!(!g.on_interval(0.4, 1, false), "nothing turned: nothing lost");
+        assert!(g.on_interval(0.02, 4, true), "three samples skipped");
         assert_eq!((g.count(), g.last_s()), (1, 0.02));
         g.on_missed(3);
         g.on_missed(2);
-        assert!(g.on_interval(0.1, 6), "a miss event and the skip are one gap");
+        assert!(g.on_interval(0.1, 6, true), "a miss event and the skip are one gap");
         assert_eq!(g.count(), 2);
-        assert!(!g.on_interval(0.02, 1), "the miss was consumed");
-        assert!(g.on_interval(2.5, 1), "silent for 2.5 s");
+        assert!(!g.on_interval(0.02, 1, true), "the miss was consumed");
+        assert!(g.on_interval(2.5, 1, true), "silent for 2.5 s while moving");
         assert_eq!((g.count(), g.last_s()), (3, 2.5));
-        assert!(g.on_interval(f64::NAN, 1));
+        assert!(g.on_interval(f64::NAN, 1, false));
         assert_eq!((g.count(), g.last_s()), (4, 0.0));
+        g.on_missed(1);
+        assert!(g.on_interval(0.2, 1, false), "a miss is a gap, parked or not");
     }
 
     #[test]
@@ -110,8 +116,8 @@ mod tests {
         g.restore(7, 1.5);
         g.on_missed(1);
         g.forget_missed();
-        assert!(!g.on_interval(0.05, 1));
-        assert!(g.on_interval(0.15, 1));
+        assert!(!g.on_interval(0.05, 1, true));
+        assert!(g.on_interval(0.15, 1, true));
         assert_eq!((g.count(), g.last_s()), (8, 0.15));
     }
 }

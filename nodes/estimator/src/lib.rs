@@ -17,10 +17,11 @@
 //! A sequence number that does not grow (the publisher restarted, its angles from zero) also
 //! re-baselines: a restarted sender never integrates a jump.
 //!
-//! Every interval that recovery could not fill is a gap ([`gaps`]): counted, its length kept,
-//! both in each published pose (`gaps`, `last_gap_s`). Within [`Estimator::max_interval_s`] a
-//! gap is bridged by the cumulative angles (what the wheels turned is known, only the path in
-//! between is approximated as one arc); beyond it, it is a re-baseline as well.
+//! Every interval that recovery could not fill (samples lost, or a long silence while the
+//! wheels turned) is a gap ([`gaps`]): counted and its length kept, both in each published
+//! pose (`gaps`, `last_gap_s`). Within [`Estimator::max_interval_s`] a gap is bridged by the
+//! cumulative angles (what the wheels turned is known, only the path in between is
+//! approximated as one arc); beyond it, it is a re-baseline as well.
 //!
 //! A restarted estimator resumes ([`Estimator::resume_from`]) from the last pose published:
 //! wheel states stamped before that pose are already in it and skipped, the one it was
@@ -56,6 +57,9 @@ pub struct Estimator {
     /// (or a later one) arrives, seconds.
     resume_at_s: Option<f64>,
 }
+
+/// A wheel that turned less than this did not turn (rounding of the cumulative angles), rad.
+const MOVED_RAD: f64 = 1e-9;
 
 /// Stamps this close are the same wheel state (they are copied, as nanoseconds), seconds.
 const SAME_STAMP_S: f64 = 1e-6;
@@ -148,9 +152,10 @@ impl Estimator {
         match self.stamp_s {
             Some(t) if !restarted && finite && self.integrable(stamp_s - t) => {
                 let step = previous.map_or(1, |seq| wheels.header.seq - seq);
-                self.gaps.on_interval(stamp_s - t, step);
                 let turned: [f64; 4] =
                     std::array::from_fn(|i| wheel_sample_delta(wheels, &self.angle_rad, i));
+                let moved = turned.iter().any(|a| a.abs() > MOVED_RAD);
+                self.gaps.on_interval(stamp_s - t, step, moved);
                 self.pose = self.moved(turned, wheels.omega, stamp_s - t);
             }
             None => {}
