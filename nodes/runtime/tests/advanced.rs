@@ -148,9 +148,12 @@ async fn what_the_cache_no_longer_holds_is_one_miss_event_with_its_count() {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     assert_eq!(missed.len(), 1, "{missed:?}");
-    assert_eq!(missed[0], (100, 0), "the 100 oldest, reported before what was recovered");
-    assert_eq!(sub.stats().missed(), 100);
-    assert_eq!(got[0], 101, "then the cache's {depth}, in order");
+    // The 100 oldest (one or two more if the cache moved on before it was asked), reported
+    // before what was recovered, then what the cache still held: every sample accounted for.
+    let (count, before) = (u64::from(missed[0].0), missed[0].1);
+    assert!((100..=103).contains(&count) && before == 0, "{missed:?}");
+    assert_eq!(sub.stats().missed(), count);
+    assert_eq!(got[0], 1 + count, "then the cache's {depth}, in order");
     assert!(got.windows(2).all(|w| w[1] == w[0] + 1), "in order");
     a.close("test").await;
     b.close("test").await;
