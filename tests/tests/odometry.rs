@@ -136,6 +136,10 @@ async fn a_killed_estimator_resumes_from_the_last_pose_and_the_course_ends_on_tr
     // Continuous: on from the last pose (what the robot did after it comes from the wheels'
     // cache), not from the origin.
     let (xy, th) = off(resumed.pose, last.pose);
+    eprintln!(
+        "estimator restart: first resumed pose {xy:.4} m, {:.3} deg from the last",
+        th.to_degrees()
+    );
     assert!(xy < 0.05 && th < 0.05, "resumed at {resumed:?}, the last pose was {last:?}");
     until("the resumed estimate on the truth", Duration::from_secs(10), || {
         watch.pose().zip(watch.truth()).is_some_and(|(p, t)| within(p.pose, t))
