@@ -4,27 +4,10 @@
 use std::time::{Duration, Instant};
 
 use omni_protocol::{Header, Message, PoseEstimate, RobotName, Twist2, TwistCmd, encode};
-use omni_runtime::{CommonArgs, Mode, Node, ZenohArgs};
+use omni_runtime::Node;
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
-
-async fn router(port: u16) -> zenoh::Session {
-    let args = ZenohArgs {
-        mode: Some(Mode::Router),
-        listen: vec![format!("tcp/127.0.0.1:{port}")],
-        ..Default::default()
-    };
-    omni_runtime::session::open(&args).await.unwrap()
-}
-
-fn client(port: u16, robot: &str) -> CommonArgs {
-    CommonArgs {
-        robot: RobotName::new(robot).unwrap(),
-        zenoh: ZenohArgs { connect: vec![format!("tcp/127.0.0.1:{port}")], ..Default::default() },
-    }
-}
+mod common;
+use common::{client, free_port, router};
 
 async fn eventually(what: &str, mut f: impl FnMut() -> bool) {
     let deadline = Instant::now() + Duration::from_secs(10);
@@ -39,6 +22,8 @@ fn pose(x: f64) -> PoseEstimate {
         header: Header::default(),
         pose: omni_protocol::Pose2 { x, ..Default::default() },
         twist: Twist2::ZERO,
+        gaps: 0,
+        last_gap_s: 0.0,
     }
 }
 
@@ -113,6 +98,8 @@ async fn typed_pubsub_drops_garbage_and_keeps_only_the_newest_command() {
             header: Header::default(),
             pose: Default::default(),
             twist: Twist2::ZERO,
+            gaps: 0,
+            last_gap_s: 0.0,
         }),
     )
     .encoding(PoseEstimate::ENCODING)
@@ -212,8 +199,13 @@ async fn decoding_subscriptions_hand_over_bad_samples_and_raw_ones_see_every_key
         tokio::time::sleep(Duration::from_millis(20)).await;
         assert!(n < 500.0, "subscription never matched");
     }
-    let pose =
-        PoseEstimate { header: Header::default(), pose: Default::default(), twist: Twist2::ZERO };
+    let pose = PoseEstimate {
+        header: Header::default(),
+        pose: Default::default(),
+        twist: Twist2::ZERO,
+        gaps: 0,
+        last_gap_s: 0.0,
+    };
     let sent = poses.put(pose).await.unwrap();
     assert_eq!(sent.header.seq, 0, "the publisher stamps the header");
     let garbage =
