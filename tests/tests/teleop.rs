@@ -201,7 +201,12 @@ async fn ends_with_zeros(prefix: &str, how: &str) {
     assert!(first_zero.0 - ended < Duration::from_millis(200), "{how}: zeros at once: {after:?}");
     if let Some(term) = term {
         assert!(term.is_cooked(), "{how}: the terminal is restored");
-        assert!(term.screen().contains("zero twists sent"), "{}", term.screen());
+        // Its last words were written before it exited, but the pty's reader thread (polling
+        // every 20 ms) may not have them yet.
+        until("teleop's goodbye on the terminal", Duration::from_secs(5), || {
+            term.screen().contains("zero twists sent")
+        })
+        .await;
     }
     rig.node.close("test").await;
 }

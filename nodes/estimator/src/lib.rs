@@ -11,17 +11,17 @@
 //!
 //! Intervals that make no sense are not integrated: the estimator re-baselines (takes the new
 //! stamp as the start of the next interval, keeps the pose) and counts it. That covers a stamp
-//! that goes backwards or is not finite (a restarted or jumping sender clock) and a gap longer
-//! than [`Estimator::max_interval_s`]: with no reports for that long, what the wheels did is
-//! unknown (the bridge's deadman has stopped them long before), so guessing would only add error.
-//! A sequence number that does not grow (the publisher restarted, its angles from zero) also
-//! re-baselines: a restarted sender never integrates a jump.
+//! that goes backwards or is not finite (a restarted or jumping sender clock), a sequence
+//! number that does not grow (the publisher restarted, its angles from zero) and angles that
+//! moved faster than any wheel turns (a restart the sequence numbers missed): a restarted sender
+//! never integrates a jump.
 //!
 //! Every interval that recovery could not fill (samples lost, or a long silence while the
 //! wheels turned) is a gap ([`gaps`]): counted and its length kept, both in each published
-//! pose (`gaps`, `last_gap_s`). Within [`Estimator::max_interval_s`] a gap is bridged by the
-//! cumulative angles (what the wheels turned is known, only the path in between is
-//! approximated as one arc); beyond it, it is a re-baseline as well.
+//! pose (`gaps`, `last_gap_s`), and bridged by the cumulative angles however long it was: what
+//! the wheels turned is measured, only the path in between is approximated (as one arc, or two
+//! when the angles show one change of duties). [`Estimator::max_interval_s`] bounds only
+//! [`Estimator::advance_to`], which guesses by holding the newest omegas.
 //!
 //! A restarted estimator resumes ([`Estimator::resume_from`]) from the last pose published:
 //! wheel states stamped before that pose are already in it and skipped, the one it was
@@ -64,13 +64,27 @@ const MOVED_RAD: f64 = 1e-9;
 /// Stamps this close are the same wheel state (they are copied, as nanoseconds), seconds.
 const SAME_STAMP_S: f64 = 1e-6;
 
+/// No wheel of this robot turns faster (about 14 rad/s at full duty): an interval whose angles
+/// say otherwise is not one sender's (it restarted, its angles from zero), rad/s.
+const MAX_WHEEL_RAD_S: f64 = 50.0;
+
+/// Whether an interval of `dt_s` over which the wheels turned `turned` (the cumulative angles'
+/// increments: measured, not guessed) is integrated. However long: the angles say what the
+/// wheels did, only the path between the samples is approximated.
+fn bridgeable(dt_s: f64, turned: &[f64; 4]) -> bool {
+    dt_s.is_finite()
+        && dt_s >= 0.0
+        && turned.iter().all(|a| a.abs() <= MAX_WHEEL_RAD_S * dt_s + MOVED_RAD)
+}
+
 /// What wheel `i` turned between the held angles and `wheels`, rad.
 fn wheel_sample_delta(wheels: &WheelState, held: &[f64; 4], i: usize) -> f64 {
     wheels.angle_rad[i] - held[i]
 }
 
 impl Estimator {
-    /// Intervals longer than this are not integrated (see the module docs), seconds.
+    /// [`Estimator::advance_to`] holds the newest omegas at most this long (see the module
+    /// docs), seconds.
     pub const DEFAULT_MAX_INTERVAL_S: f64 = 1.0;
 
     /// Starts at `initial`, at rest, before any sample.
@@ -148,12 +162,11 @@ impl Estimator {
         let restarted = previous.is_some_and(|seq| wheels.header.seq <= seq);
         self.seq = Some(wheels.header.seq);
         let finite = wheels.omega.iter().chain(&wheels.angle_rad).all(|w| w.is_finite());
-        let restarted = restarted && finite;
+        let turned: [f64; 4] =
+            std::array::from_fn(|i| wheel_sample_delta(wheels, &self.angle_rad, i));
         match self.stamp_s {
-            Some(t) if !restarted && finite && self.integrable(stamp_s - t) => {
+            Some(t) if !restarted && finite && bridgeable(stamp_s - t, &turned) => {
                 let step = previous.map_or(1, |seq| wheels.header.seq - seq);
-                let turned: [f64; 4] =
-                    std::array::from_fn(|i| wheel_sample_delta(wheels, &self.angle_rad, i));
                 let moved = turned.iter().any(|a| a.abs() > MOVED_RAD);
                 self.gaps.on_interval(stamp_s - t, step, moved);
                 self.pose = self.moved(turned, wheels.omega, stamp_s - t);
@@ -161,11 +174,10 @@ impl Estimator {
             None => {}
             Some(t) => {
                 self.rebaselines += 1;
-                if restarted {
+                if finite && (restarted || !bridgeable(stamp_s - t, &turned)) {
+                    // A restart, or angles no wheel can turn: what came before is not this
+                    // sender's, so nothing it missed is owed.
                     self.gaps.forget_missed();
-                } else if finite && stamp_s - t > self.max_interval_s {
-                    // Too long to bridge: a gap, and what happened in it is lost.
-                    self.gaps.on_unfilled(stamp_s - t);
                 }
             }
         }
@@ -212,6 +224,7 @@ impl Estimator {
         integrate_body_twist(self.pose, self.geometry.forward(turned), 1.0)
     }
 
+    /// Whether holding the newest omegas for `dt` is a fair guess ([`Estimator::advance_to`]).
     fn integrable(&self, dt: f64) -> bool {
         dt.is_finite() && dt >= 0.0 && dt <= self.max_interval_s
     }

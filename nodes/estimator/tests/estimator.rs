@@ -125,33 +125,48 @@ fn backward_and_huge_intervals_rebaseline() {
     assert_eq!((p.pose, e.rebaselines()), (Pose2::default(), 1));
     let p = e.on_wheels(&w.sample(fwd, 4.5), 4.5);
     assert!(close(p.pose, Pose2::new(0.1, 0.0, 0.0), 1e-12), "counted from the new baseline");
-    // Ten seconds without a report: unknown, not integrated.
+    // Ten seconds without a report while the wheels turned: the angles say how far (a gap,
+    // bridged, not lost).
     let p = e.on_wheels(&w.sample(fwd, 14.5), 14.5);
-    assert!(close(p.pose, Pose2::new(0.1, 0.0, 0.0), 1e-12));
-    assert_eq!(e.rebaselines(), 2);
+    assert!(close(p.pose, Pose2::new(2.1, 0.0, 0.0), 1e-12), "{p:?}");
+    // (The first gap was the half second after the clock jumped back.)
+    assert_eq!((e.rebaselines(), p.gaps, p.last_gap_s), (1, 2, 10.0));
     // A non-finite stamp neither integrates nor moves the time baseline.
     e.on_wheels(&w.sample(fwd, f64::NAN), f64::NAN);
     let p = e.on_wheels(&w.sample(fwd, 15.0), 15.0);
-    assert!(close(p.pose, Pose2::new(0.2, 0.0, 0.0), 1e-12), "{p:?}");
-    assert_eq!(e.rebaselines(), 3);
+    assert!(close(p.pose, Pose2::new(2.2, 0.0, 0.0), 1e-12), "{p:?}");
+    assert_eq!(e.rebaselines(), 2);
     // Non-finite omegas are held as zero (and the sample's angles not trusted).
     let mut bad = w.sample(fwd, 15.5);
     bad.omega[2] = f64::NAN;
     e.on_wheels(&bad, 15.5);
     assert_eq!(e.estimate().twist, Twist2::ZERO);
-    assert_eq!(e.rebaselines(), 4);
+    assert_eq!(e.rebaselines(), 3);
     // The publisher restarted: sequence numbers and angles start again; re-baselined.
     let mut again = Wheels::default();
     let p = e.on_wheels(&again.sample(fwd, 16.0), 16.0);
-    assert!(close(p.pose, Pose2::new(0.2, 0.0, 0.0), 1e-12), "{p:?}");
-    assert_eq!(e.rebaselines(), 5);
+    assert!(close(p.pose, Pose2::new(2.2, 0.0, 0.0), 1e-12), "{p:?}");
+    assert_eq!(e.rebaselines(), 4);
     let p = e.on_wheels(&again.sample(fwd, 16.5), 16.5);
-    assert!(close(p.pose, Pose2::new(0.3, 0.0, 0.0), 1e-12), "{p:?}");
-    // The limit is a setting.
-    let mut long = Estimator::new(G, Pose2::default()).with_max_interval_s(100.0);
+    assert!(close(p.pose, Pose2::new(2.3, 0.0, 0.0), 1e-12), "{p:?}");
+    // Angles back at zero under a growing sequence number: a restart the sequence missed, not
+    // wheels that turned a minute's drive backwards in 20 ms.
+    let mut e = Estimator::new(G, Pose2::default());
+    let mut w = Wheels::default();
+    e.on_wheels(&w.sample(fwd, 0.0), 0.0);
+    let p = e.on_wheels(&w.sample(fwd, 60.0), 60.0);
+    let mut reborn = w.sample(fwd, 60.02);
+    reborn.angle_rad = [0.0; 4];
+    assert_eq!(e.on_wheels(&reborn, 60.02).pose, p.pose);
+    assert_eq!(e.rebaselines(), 1);
+    // Holding the newest omegas (advance_to, a guess, not a measurement) has a limit.
+    let mut long = Estimator::new(G, Pose2::default());
     let mut w = Wheels::default();
     long.on_wheels(&w.sample(fwd, 0.0), 0.0);
-    assert!((long.on_wheels(&w.sample(fwd, 10.0), 10.0).pose.x - 2.0).abs() < 1e-12);
+    assert_eq!(long.advance_to(10.0).pose, Pose2::default());
+    assert_eq!(long.rebaselines(), 1);
+    let mut long = long.with_max_interval_s(100.0);
+    assert!((long.advance_to(20.0).pose.x - 2.0).abs() < 1e-12);
 }
 
 #[test]
@@ -201,11 +216,11 @@ fn lost_samples_are_one_gap_each_and_bridged_by_the_angles() {
     assert_eq!(p.gaps, 3);
     assert!((p.last_gap_s - 0.6).abs() < 1e-12);
     assert!(close(p.pose, Pose2::new(0.156, 0.0, 0.0), 1e-12), "{p:?}");
-    // Beyond the longest interval integrated: a gap and a re-baseline, nothing integrated.
+    // Silent for 3 s, longer than any cache: the angles still say how far, nothing is lost.
     let p = e.on_wheels(&w.sample(fwd, 3.78), 3.78);
-    assert_eq!((p.gaps, e.rebaselines()), (4, 1));
+    assert_eq!((p.gaps, e.rebaselines()), (4, 0));
     assert!((p.last_gap_s - 3.0).abs() < 1e-12);
-    assert!(close(p.pose, Pose2::new(0.156, 0.0, 0.0), 1e-12), "{p:?}");
+    assert!(close(p.pose, Pose2::new(0.756, 0.0, 0.0), 1e-12), "{p:?}");
 }
 
 #[test]
