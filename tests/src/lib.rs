@@ -114,6 +114,8 @@ pub struct Proc {
     log: PathBuf,
     /// The program the child runs in the end (for `ip netns exec NS omni`, omni), for gdb.
     exe: PathBuf,
+    /// The `omni` arguments it was started with ([`spawn`] only), to start it again.
+    args: Vec<String>,
 }
 
 impl Proc {
@@ -192,7 +194,9 @@ impl Drop for Proc {
 pub fn spawn(name: &str, args: &[&str], env: &[(&str, &str)]) -> Proc {
     let mut cmd = Command::new(omni_bin());
     cmd.args(args);
-    spawn_command(name, cmd, env)
+    let mut p = spawn_command(name, cmd, env);
+    p.args = args.iter().map(|a| (*a).to_owned()).collect();
+    p
 }
 
 /// Spawns any command (e.g. `ip netns exec NS omni ...`) as a [`Proc`]: its own process group,
@@ -253,7 +257,7 @@ fn spawn_with_stdio(
         cmd.env(k, v);
     }
     let child = cmd.spawn().unwrap_or_else(|e| panic!("cannot spawn {name}: {e}"));
-    Proc { name: name.to_owned(), child, log, exe }
+    Proc { name: name.to_owned(), child, log, exe, args: Vec::new() }
 }
 
 /// Runs `omni ARGS...` to completion, returning (exit code, stdout, stderr).
@@ -308,9 +312,35 @@ impl Stack {
     pub fn new(prefix: &str) -> Stack {
         let port = free_port();
         let robot = unique_robot(prefix);
-        let endpoint = format!("tcp/127.0.0.1:{port}");
-        let router = spawn("router", &["router", "--listen", &endpoint], &[]);
+        let router = Self::spawn_router(port);
         Stack { port, robot, router, procs: Vec::new() }
+    }
+
+    fn spawn_router(port: u16) -> Proc {
+        spawn("router", &["router", "--listen", &format!("tcp/127.0.0.1:{port}")], &[])
+    }
+
+    /// `kill -9` the router (a crash: its clients see the link drop).
+    pub fn kill_router(&mut self) {
+        self.router.kill9();
+    }
+
+    /// A new router on the same port (as a supervisor would restart it); the nodes reconnect.
+    pub fn start_router(&mut self) {
+        self.router = Self::spawn_router(self.port);
+    }
+
+    /// `kill -9` the newest node started as `name` (it stays in the stack, dead, with its log).
+    pub fn kill9(&mut self, name: &str) {
+        self.proc(name).unwrap_or_else(|| panic!("no {name} in the stack")).kill9();
+    }
+
+    /// Starts `name` again with the arguments (not the environment) its newest one had.
+    pub fn respawn(&mut self, name: &str) -> &mut Proc {
+        let args = self.proc(name).unwrap_or_else(|| panic!("no {name} in the stack")).args.clone();
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        self.procs.push(spawn(name, &args, &[]));
+        self.procs.last_mut().expect("just pushed")
     }
 
     pub fn endpoint(&self) -> String {
