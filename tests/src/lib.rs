@@ -9,9 +9,13 @@
 //! * [`eventually`] polls a condition with a deadline instead of sleeping.
 //! * A child that dies of a crash signal is reported with its core's backtrace ([`crash`]).
 //! * [`terminal::Terminal`] is a pty for interactive commands ([`spawn_on_terminal`]).
+//! * [`skip`]: a test that cannot run here says so visibly, and fails under CI.
 
 pub mod crash;
+pub mod skip;
 pub mod terminal;
+
+pub use skip::skip;
 
 use std::fs::File;
 use std::path::{Path, PathBuf};

@@ -20,7 +20,9 @@ fn a_crashed_child_is_reported_with_the_backtrace_of_its_core() {
     if !found {
         // Cores need `ulimit -c` above 0, a core_pattern we can follow, and gdb: `.ci/run` sets
         // all three, so under CI a missing backtrace is a failure; elsewhere say it plainly.
-        assert!(std::env::var_os("CI").is_none(), "CI must leave a core backtrace:\n{report}");
-        eprintln!("SKIPPED the backtrace part of this test (no core or no gdb here):\n{report}");
+        omni_tests::skip(
+            "the backtrace part of a_crashed_child_is_reported_with_the_backtrace_of_its_core",
+            &format!("no core or no gdb here (CI must leave a core backtrace):\n{report}"),
+        );
     }
 }

@@ -1,8 +1,8 @@
 //! Laptop + robot on two network hosts (namespaces joined by a veth pair, hosts/mod.rs), with
 //! the shipped deployment configs (configs/zenoh/, configs/launch/robot*.toml and laptop*.toml,
-//! installed into a test /etc/omni by deploy/mod.rs): the robot runs the router and the motor
-//! bridge on an emulated MegaPi, the laptop the planner, controller and estimator as clients of
-//! the robot's router.
+//! installed into a test /etc/omni by deploy/mod.rs): the robot runs the router, the motor
+//! bridge on an emulated MegaPi and the estimator beside it, the laptop the planner and the
+//! controller as clients of the robot's router.
 //!
 //! The MegaPi emulator runs in this test process: its pty is reachable from every namespace
 //! (the board on the robot's USB), and it timestamps every motor frame it receives.
@@ -126,6 +126,8 @@ struct Deployment {
     etc: EtcOmni,
     hosts: TwoHosts,
     tls: bool,
+    /// robot*.toml without its estimator (a benchmark publishes the poses instead).
+    no_estimator: bool,
     /// One deployment at a time: each is a dozen processes, and the deadman bound is measured
     /// to the millisecond, so they must not starve each other of the two cores.
     _serial: std::sync::MutexGuard<'static, ()>,
@@ -145,7 +147,15 @@ impl Deployment {
             return None;
         }
         let emulator = Emulator::start(EmulatorConfig::default()).expect("the MegaPi emulator");
-        Some(Deployment { procs: Vec::new(), emulator, etc, hosts, tls, _serial: serial })
+        Some(Deployment {
+            procs: Vec::new(),
+            emulator,
+            etc,
+            hosts,
+            tls,
+            no_estimator: false,
+            _serial: serial,
+        })
     }
 
     /// Where the laptop reaches the robot's router.
@@ -175,6 +185,7 @@ impl Deployment {
             .replace("/etc/omni/", &format!("{etc}/"))
             .replace("/dev/megapi", &self.emulator.path().display().to_string())
             .replace("configs/courses/seed-robot.toml", &course.display().to_string());
+        let text = if self.no_estimator { without_process(&text, "estimator") } else { text };
         let path = self.etc.dir.join(name);
         std::fs::write(&path, text).expect("write the launch file");
         path
@@ -260,6 +271,14 @@ impl Deployment {
             status.unwrap_or_else(|| panic!("omni {args:?} as {user} did not finish:\n{log}"));
         (status, log)
     }
+}
+
+/// A launch file's text without the `[[process]]` named `name`.
+fn without_process(text: &str, name: &str) -> String {
+    let mut parts = text.split("[[process]]");
+    let head = parts.next().unwrap_or_default().to_owned();
+    let named = format!("name = \"{name}\"");
+    parts.filter(|p| !p.contains(&named)).fold(head, |acc, p| acc + "[[process]]" + p)
 }
 
 /// What each port ran at, record by record: (time, duties by FORWARD's port order) after each.
@@ -427,6 +446,83 @@ fn cut_link_stops_the_motors_and_the_course_resumes_when_it_returns() {
     assert!(d.procs[robot].is_running(), "the robot's launch died:\n{}", d.procs[robot].log());
 }
 
+/// The emulated board's truth: the ideal plant (the simulator's, as `omni megapi-emulator
+/// --plant` drives it) run on every motor frame the board received, at its time.
+fn truth_of(records: &[MotorRecord]) -> omni_protocol::Pose2 {
+    let path = omni_tests::workspace().join("configs/robot.toml");
+    let robot: omni_mecanum::RobotConfig =
+        omni_mecanum::config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let wiring = robot.drive_model().wiring;
+    let plant_config = omni_simulator::PlantConfig::default();
+    let mut plant = omni_simulator::Plant::new(&robot, &plant_config, Default::default());
+    let mut duty = [0i16; 4];
+    let Some(mut at) = records.first().map(|r| r.at) else { return plant.pose() };
+    for r in records {
+        plant.step(duty, (r.at - at).as_secs_f64());
+        at = r.at;
+        if let Some(i) = wiring.iter().position(|w| w.port == r.port) {
+            duty[i] = r.duty * i16::from(wiring[i].sign);
+        }
+    }
+    plant.pose()
+}
+
+/// The fault-injection suite's two-host case (issue 13, tests/tests/faults.rs has the others):
+/// the link cut for 2 s mid-course. The estimator runs beside the bridge, so its input never
+/// crossed the link: its last pose is within 1 cm and 0.5 deg of the board's truth.
+#[test]
+fn link_cut_for_2s_mid_course_costs_the_odometry_nothing() {
+    let test = "link_cut_for_2s_mid_course_costs_the_odometry_nothing";
+    let Some(mut d) = Deployment::new(test, false) else { return };
+    d.start_robot(&[]);
+    let laptop = d.launch(Host::Laptop, &[]);
+    let is_moving =
+        |r: &[MotorRecord]| duty_states(r).last().is_some_and(|(_, d)| d.iter().any(|x| *x != 0));
+    let (moving, _) = d.emulator.wait_for(Duration::from_secs(60), is_moving);
+    assert!(moving, "the robot never moved:\n{}", d.procs[laptop].log());
+    d.hosts.cut_link();
+    // The fault itself: the link is down for 2 s.
+    std::thread::sleep(Duration::from_secs(2));
+    d.hosts.restore_link();
+    let status = d.procs[laptop].wait_exit(Duration::from_secs(90));
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "the course did not complete after the link came back ({status:?}):\n{}",
+        d.procs[laptop].log()
+    );
+    let records = wait_all_zero(&d.emulator, Duration::from_secs(5));
+    let truth = truth_of(&records);
+    // The estimator's newest pose, read on the robot (the bridge publishes at rest too).
+    let (zenoh, users) = (d.etc.config("local.json5"), d.etc.users());
+    let (zenoh, users, connect) =
+        (zenoh.to_str().expect("utf-8"), users.to_str().expect("utf-8"), d.robot_local_endpoint());
+    let what = ["echo", "pose", "-n", "1", "--json", "--robot", "robot"];
+    let auth =
+        ["--zenoh", zenoh, "--connect", &connect, "--user", "viewer", "--credentials", users];
+    let echo = d.hosts.omni(Host::Robot, "echo-pose", &[&what[..], &auth[..]].concat(), &[]);
+    d.procs.push(echo);
+    let echo = d.procs.last_mut().expect("just pushed");
+    let done = echo.wait_exit(Duration::from_secs(20));
+    assert!(done.is_some_and(|s| s.success()), "omni echo pose:\n{}", echo.log());
+    let line = echo.log().lines().find(|l| l.starts_with('{')).map(str::to_owned);
+    let v: serde_json::Value = serde_json::from_str(&line.unwrap_or_default())
+        .unwrap_or_else(|e| panic!("no pose line ({e}):\n{}", echo.log()));
+    let est = |k: &str| v["pose"][k].as_f64().unwrap_or(f64::NAN);
+    let cm = (est("x") - truth.x).hypot(est("y") - truth.y) * 100.0;
+    let deg = omni_mecanum::se2::wrap_angle(est("theta") - truth.theta).abs().to_degrees();
+    eprintln!(
+        "FAULT link cut 2 s (two hosts): truth ({:.3}, {:.3}, {:.1} deg) estimate ({:.3}, {:.3}, \
+         {:.1} deg): error {cm:.2} cm {deg:.2} deg",
+        truth.x,
+        truth.y,
+        truth.theta.to_degrees(),
+        est("x"),
+        est("y"),
+        est("theta").to_degrees()
+    );
+    assert!(cm <= 1.0 && deg <= 0.5, "estimate {v} vs truth {truth:?}: {cm:.2} cm {deg:.2} deg");
+}
+
 /// Nobody without a password gets a session; an authenticated user who is not a commander
 /// (`planner`) publishes twists that never reach a motor; the `operator` drives.
 fn strangers_and_planners_cannot_move_the_robot(test: &str, tls: bool) {
@@ -453,6 +549,8 @@ fn strangers_and_planners_cannot_move_the_robot(test: &str, tls: bool) {
         echo.1
     );
 
+    robot_users_hold_only_on_the_robot(&mut d);
+
     let status = d.drive("planner", &["--vx", "0.2", "--duration", "1", "--wait", "10"]);
     assert!(status.success(), "omni drive as planner: {status}");
     let records = d.emulator.records();
@@ -472,6 +570,42 @@ fn strangers_and_planners_cannot_move_the_robot(test: &str, tls: bool) {
         d.iter().zip(FORWARD).all(|(duty, (_, sign))| *duty != 0 && duty.signum() == sign)
     });
     assert!(forward, "the operator's drive did not move the robot forward: {records:?}");
+}
+
+/// The estimator and the bridge run on the robot: their users' rights hold on its loopback only
+/// (configs/zenoh/robot*.json5). A pose put as `estimator` from the laptop never arrives; the
+/// same put on the robot does.
+fn robot_users_hold_only_on_the_robot(d: &mut Deployment) {
+    let users = d.etc.users();
+    let watch = d.hosts.probe(
+        Host::Robot,
+        "watch-poses",
+        &job(serde_json::json!({
+            "job": "watch_poses", "zenoh": d.etc.config("local.json5"),
+            "connect": d.robot_local_endpoint(), "user": "viewer", "credentials": users,
+        })),
+    );
+    d.procs.push(watch);
+    let watch = d.procs.len() - 1;
+    omni_tests::eventually("the pose watcher", Duration::from_secs(20), || {
+        d.procs[watch].probe_lines().iter().any(|l| l == "watching")
+    });
+    let put = |host: Host, zenoh: PathBuf, connect: String, x: f64| {
+        let job = job(serde_json::json!({
+            "job": "put_poses", "zenoh": zenoh, "connect": connect, "user": "estimator",
+            "credentials": users, "x": x,
+        }));
+        let mut p = d.hosts.probe(host, &format!("put-poses-{x}"), &job);
+        let status = p.wait_exit(Duration::from_secs(30));
+        assert!(status.is_some_and(|s| s.success()), "put_poses failed:\n{}", p.log());
+    };
+    put(Host::Laptop, d.laptop_config(), d.endpoint(), 42.0);
+    put(Host::Robot, d.etc.config("local.json5"), d.robot_local_endpoint(), 43.0);
+    omni_tests::eventually("the robot's own put to arrive", Duration::from_secs(10), || {
+        d.procs[watch].probe_lines().iter().any(|l| l == "pose 43")
+    });
+    let lines = d.procs[watch].probe_lines();
+    assert!(!lines.iter().any(|l| l == "pose 42"), "a pose from the laptop as estimator arrived");
 }
 
 #[test]
@@ -538,8 +672,9 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[i.min(sorted.len() - 1)]
 }
 
-/// The laptop publishes poses (in place of the estimator) at 50 Hz to its controller; the robot's
-/// bridge writes the resulting wheel duties to the emulated MegaPi (no baud-rate emulation: the
+/// The robot publishes poses (in place of its estimator) at 50 Hz to the laptop's controller,
+/// whose twists come back across the link; the robot's bridge writes the resulting wheel duties
+/// to the emulated MegaPi (no baud-rate emulation: the
 /// time is that of the bridge's write reaching the pty). Plain TCP, then mutual TLS.
 #[test]
 #[ignore = "a benchmark: cargo test -p omni-tests --test two_hosts -- --ignored latency --nocapture"]
@@ -547,6 +682,8 @@ fn latency_pose_to_serial_write_across_the_link() {
     let test = "latency_pose_to_serial_write_across_the_link";
     for tls in [false, true] {
         let Some(mut d) = Deployment::new(test, tls) else { return };
+        // The probe's poses stand in for the estimator's.
+        d.no_estimator = true;
         d.start_robot(&[]);
         let zenoh = d.laptop_config().display().to_string();
         let users = d.etc.users().display().to_string();
@@ -571,12 +708,14 @@ fn latency_pose_to_serial_write_across_the_link() {
         );
         d.procs.push(controller);
         let count = 1000;
+        // On the robot, where the estimator runs (the estimator's rights hold on loopback only).
         let job = job(serde_json::json!({
-            "job": "latency", "zenoh": zenoh, "connect": endpoint, "user": "estimator",
+            "job": "latency", "zenoh": d.etc.config("local.json5"),
+            "connect": d.robot_local_endpoint(), "user": "estimator",
             "goal_user": "planner", "credentials": users, "count": count, "warmup": 50,
             "period_ms": 20,
         }));
-        let mut probe = d.hosts.probe(Host::Laptop, "latency", &job);
+        let mut probe = d.hosts.probe(Host::Robot, "latency", &job);
         let status = probe.wait_exit(Duration::from_secs(120));
         assert!(status.is_some_and(|s| s.success()), "the latency probe failed:\n{}", probe.log());
         let poses: Vec<i128> = probe
@@ -619,6 +758,8 @@ fn probe() {
         Some("open") => rt.block_on(probe_open(&job)),
         Some("watch_alive") => rt.block_on(probe_watch_alive(&job)),
         Some("latency") => rt.block_on(probe_latency(&job)),
+        Some("watch_poses") => rt.block_on(probe_watch_poses(&job)),
+        Some("put_poses") => rt.block_on(probe_put_poses(&job)),
         other => panic!("unknown probe job {other:?}"),
     }
 }
@@ -669,6 +810,48 @@ async fn probe_watch_alive(job: &serde_json::Value) {
         .expect("liveliness subscriber");
     println!("PROBE watching");
     std::future::pending::<()>().await;
+}
+
+/// `watch_poses`: prints `pose X` for every `state/pose` whose x is a whole number (the test's
+/// marks; the estimator's own poses are not) until killed.
+async fn probe_watch_poses(job: &serde_json::Value) {
+    let config = omni_runtime::session::config(&zenoh_args(job)).expect("probe config");
+    let session = zenoh::open(config).await.expect("the watcher opens a session");
+    let _subscriber = session
+        .declare_subscriber("omni/robot/state/pose")
+        .callback(|s| {
+            let bytes = s.payload().to_bytes();
+            if let Ok(p) = omni_protocol::decode::<omni_protocol::PoseEstimate>(&bytes)
+                && p.pose.x.fract() == 0.0
+                && p.pose.x != 0.0
+            {
+                println!("PROBE pose {}", p.pose.x);
+            }
+        })
+        .await
+        .expect("pose subscriber");
+    println!("PROBE watching");
+    std::future::pending::<()>().await;
+}
+
+/// `put_poses`: puts 20 poses at x = `x` on `state/pose`, 20 ms apart, then closes.
+async fn probe_put_poses(job: &serde_json::Value) {
+    use omni_protocol::{Header, Message as _, Pose2, PoseEstimate, Twist2};
+    let config = omni_runtime::session::config(&zenoh_args(job)).expect("probe config");
+    let session = zenoh::open(config).await.expect("the probe opens a session");
+    let x = job["x"].as_f64().expect("x");
+    for i in 0..20 {
+        let pose = PoseEstimate {
+            header: Header::new(i, 0),
+            pose: Pose2::new(x, 0.0, 0.0),
+            twist: Twist2::ZERO,
+        };
+        let bytes = omni_protocol::encode(&pose);
+        // A refused put is dropped at the router: the sender is not told.
+        let _ = session.put("omni/robot/state/pose", bytes).encoding(PoseEstimate::ENCODING).await;
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let _ = session.close().await;
 }
 
 /// `latency`: waits for the controller, gives it a far goal (as `goal_user`: only the planner

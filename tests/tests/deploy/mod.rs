@@ -125,13 +125,8 @@ pub fn make_certs(out: &Path, robot_names: &[&str]) -> Result<PathBuf, String> {
     Ok(out.to_owned())
 }
 
-/// Prints why a test does nothing, the way `cargo test` output shows it. Under CI (`CI` set:
-/// root, with everything `.ci/run` installs) a test that cannot run is a failure, naming what
-/// was missing, never a silent `ok`.
-pub fn skip(test: &str, why: &str) {
-    assert!(std::env::var_os("CI").is_none(), "{test} cannot run under CI: {why}");
-    eprintln!("SKIPPED {test}: {why}");
-}
+/// Prints why a test does nothing (visibly), or fails under CI: [`omni_tests::skip`].
+pub use omni_tests::skip;
 
 /// The router as `omni router --zenoh FILE --listen ...` would open it, in this process.
 pub async fn router(config: &Path, listen: &[String]) -> zenoh::Session {
