@@ -468,21 +468,44 @@ fn truth_of(records: &[MotorRecord]) -> omni_protocol::Pose2 {
 }
 
 /// The fault-injection suite's two-host case (issue 13, tests/tests/faults.rs has the others):
-/// the link cut for 2 s mid-course. The estimator runs beside the bridge, so its input never
-/// crossed the link: its last pose is within 1 cm and 0.5 deg of the board's truth.
+/// the link cut for 2 s mid-course. The laptop's sessions outlive that (the links' lease is 4 s),
+/// so what was published meanwhile crosses once the link is back.
 #[test]
 fn link_cut_for_2s_mid_course_costs_the_odometry_nothing() {
-    let test = "link_cut_for_2s_mid_course_costs_the_odometry_nothing";
+    link_cut_mid_course("link_cut_for_2s_mid_course_costs_the_odometry_nothing", 2);
+}
+
+/// A cut longer than the links' lease: the router drops the laptop's sessions, and whatever
+/// the robot published meanwhile never reaches the laptop. The estimator runs beside the bridge
+/// (configs/launch/robot.toml), so its input never crossed the link: nothing is lost.
+#[test]
+fn link_cut_longer_than_the_lease_costs_the_odometry_nothing() {
+    link_cut_mid_course("link_cut_longer_than_the_lease_costs_the_odometry_nothing", 6);
+}
+
+/// Cuts the link for `cut_s` while the robot moves; the course completes and the estimator's
+/// last pose is within 1 cm and 0.5 deg of the board's truth.
+fn link_cut_mid_course(test: &str, cut_s: u64) {
     let Some(mut d) = Deployment::new(test, false) else { return };
     d.start_robot(&[]);
+    // Every pose, watched on the robot from the start (wherever the estimator runs).
+    let (zenoh, users) = (d.etc.config("local.json5"), d.etc.users());
+    let (zenoh, users, connect) =
+        (zenoh.to_str().expect("utf-8"), users.to_str().expect("utf-8"), d.robot_local_endpoint());
+    let what = ["echo", "pose", "--json", "--robot", "robot"];
+    let auth =
+        ["--zenoh", zenoh, "--connect", &connect, "--user", "viewer", "--credentials", users];
+    let echo = d.hosts.omni(Host::Robot, "echo-pose", &[&what[..], &auth[..]].concat(), &[]);
+    d.procs.push(echo);
+    let echo = d.procs.len() - 1;
     let laptop = d.launch(Host::Laptop, &[]);
     let is_moving =
         |r: &[MotorRecord]| duty_states(r).last().is_some_and(|(_, d)| d.iter().any(|x| *x != 0));
     let (moving, _) = d.emulator.wait_for(Duration::from_secs(60), is_moving);
     assert!(moving, "the robot never moved:\n{}", d.procs[laptop].log());
     d.hosts.cut_link();
-    // The fault itself: the link is down for 2 s.
-    std::thread::sleep(Duration::from_secs(2));
+    // The fault itself: the link is down for this long.
+    std::thread::sleep(Duration::from_secs(cut_s));
     d.hosts.restore_link();
     let status = d.procs[laptop].wait_exit(Duration::from_secs(90));
     assert!(
@@ -492,26 +515,26 @@ fn link_cut_for_2s_mid_course_costs_the_odometry_nothing() {
     );
     let records = wait_all_zero(&d.emulator, Duration::from_secs(5));
     let truth = truth_of(&records);
-    // The estimator's newest pose, read on the robot (the bridge publishes at rest too).
-    let (zenoh, users) = (d.etc.config("local.json5"), d.etc.users());
-    let (zenoh, users, connect) =
-        (zenoh.to_str().expect("utf-8"), users.to_str().expect("utf-8"), d.robot_local_endpoint());
-    let what = ["echo", "pose", "-n", "1", "--json", "--robot", "robot"];
-    let auth =
-        ["--zenoh", zenoh, "--connect", &connect, "--user", "viewer", "--credentials", users];
-    let echo = d.hosts.omni(Host::Robot, "echo-pose", &[&what[..], &auth[..]].concat(), &[]);
-    d.procs.push(echo);
-    let echo = d.procs.last_mut().expect("just pushed");
-    let done = echo.wait_exit(Duration::from_secs(20));
-    assert!(done.is_some_and(|s| s.success()), "omni echo pose:\n{}", echo.log());
-    let line = echo.log().lines().find(|l| l.starts_with('{')).map(str::to_owned);
-    let v: serde_json::Value = serde_json::from_str(&line.unwrap_or_default())
-        .unwrap_or_else(|e| panic!("no pose line ({e}):\n{}", echo.log()));
+    // The estimator's newest pose at rest, as the robot's echo saw it.
+    let last_pose = |echo: &NsProc| -> Option<serde_json::Value> {
+        let log = echo.log();
+        let line = log.lines().rev().find(|l| l.starts_with('{'))?;
+        serde_json::from_str(line).ok()
+    };
+    let at_rest = |v: &serde_json::Value| {
+        ["vx", "vy", "wz"].iter().all(|k| v["twist"][k].as_f64() == Some(0.0))
+    };
+    // (An estimator that stopped with the laptop's launch never publishes one: its last pose.)
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !last_pose(&d.procs[echo]).is_some_and(|v| at_rest(&v)) && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let v = last_pose(&d.procs[echo]).expect("no pose at all");
     let est = |k: &str| v["pose"][k].as_f64().unwrap_or(f64::NAN);
     let cm = (est("x") - truth.x).hypot(est("y") - truth.y) * 100.0;
     let deg = omni_mecanum::se2::wrap_angle(est("theta") - truth.theta).abs().to_degrees();
     eprintln!(
-        "FAULT link cut 2 s (two hosts): truth ({:.3}, {:.3}, {:.1} deg) estimate ({:.3}, {:.3}, \
+        "FAULT link cut {cut_s} s (two hosts): truth ({:.3}, {:.3}, {:.1} deg) estimate ({:.3}, {:.3}, \
          {:.1} deg): error {cm:.2} cm {deg:.2} deg",
         truth.x,
         truth.y,
