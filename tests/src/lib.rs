@@ -10,8 +10,10 @@
 //! * A child that dies of a crash signal is reported with its core's backtrace ([`crash`]).
 //! * [`terminal::Terminal`] is a pty for interactive commands ([`spawn_on_terminal`]).
 //! * [`skip`]: a test that cannot run here says so visibly, and fails under CI.
+//! * [`mcap_read::stream`] reads a recording back, whole or cut short.
 
 pub mod crash;
+pub mod mcap_read;
 pub mod skip;
 pub mod terminal;
 

@@ -14,6 +14,7 @@ use omni_mecanum::se2::wrap_angle;
 use omni_protocol::{GoalStatus, Pose2, PoseEstimate, Topic, Twist2, TwistCmd};
 use omni_runtime::{Latest, Node};
 use omni_tests::Stack;
+use omni_tests::mcap_read::stream;
 
 /// Five legs, two of them turning far: tests/data/fault-course.toml.
 const COURSE: &str = "tests/data/fault-course.toml";
@@ -264,25 +265,6 @@ async fn simulator_restarted_mid_course_is_a_new_source_not_a_jump() {
     })
     .await;
     course.finish("simulator restarted mid-course", |t| compose(old.pose, t), true).await;
-}
-
-/// Streams an MCAP file as a reader of a cut-short file would: the messages up to the last
-/// whole chunk, and the error it stopped at, if any.
-fn stream(path: &std::path::Path) -> (Vec<mcap::Message<'static>>, Option<String>) {
-    let Ok(bytes) = std::fs::read(path) else { return (Vec::new(), Some("no file".into())) };
-    let Ok(reader) =
-        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
-    else {
-        return (Vec::new(), Some("not MCAP".into()));
-    };
-    let mut out = Vec::new();
-    for m in reader {
-        match m {
-            Ok(m) => out.push(m),
-            Err(e) => return (out, Some(e.to_string())),
-        }
-    }
-    (out, None)
 }
 
 /// A recorder killed with -9 mid-run leaves a file readable up to its last chunk; one started

@@ -14,6 +14,7 @@ use omni_protocol::{
     Twist2, TwistCmd, Wheel, WheelDutyCmd, WheelState,
 };
 use omni_runtime::{Node, Qos};
+use omni_tests::mcap_read::stream;
 use omni_tests::{Proc, Stack, eventually, run};
 use zenoh::qos::CongestionControl;
 
@@ -51,25 +52,6 @@ fn tmp_dir(name: &str) -> PathBuf {
     ));
     std::fs::create_dir_all(&dir).expect("cannot create a test directory");
     dir
-}
-
-/// Messages a streaming reader gets from `path` (complete or not), and the error it stopped
-/// at, if any.
-fn stream(path: &Path) -> (Vec<mcap::Message<'static>>, Option<String>) {
-    let Ok(bytes) = std::fs::read(path) else { return (Vec::new(), Some("no file yet".into())) };
-    let Ok(reader) =
-        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
-    else {
-        return (Vec::new(), Some("not MCAP yet".into()));
-    };
-    let mut out = Vec::new();
-    for m in reader {
-        match m {
-            Ok(m) => out.push(m),
-            Err(e) => return (out, Some(e.to_string())),
-        }
-    }
-    (out, None)
 }
 
 fn count_on(messages: &[mcap::Message<'static>], key: &str) -> usize {
