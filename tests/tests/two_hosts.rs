@@ -868,6 +868,8 @@ async fn probe_put_poses(job: &serde_json::Value) {
             header: Header::new(i, 0),
             pose: Pose2::new(x, 0.0, 0.0),
             twist: Twist2::ZERO,
+            gaps: 0,
+            last_gap_s: 0.0,
         };
         let bytes = omni_protocol::encode(&pose);
         // A refused put is dropped at the router: the sender is not told.
