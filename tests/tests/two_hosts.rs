@@ -483,10 +483,61 @@ fn link_cut_longer_than_the_lease_costs_the_odometry_nothing() {
     link_cut_mid_course("link_cut_longer_than_the_lease_costs_the_odometry_nothing", 6);
 }
 
-/// Cuts the link for `cut_s` while the robot moves; the course completes and the estimator's
-/// last pose is within 1 cm and 0.5 deg of the board's truth.
 fn link_cut_mid_course(test: &str, cut_s: u64) {
+    let Some(d) = Deployment::new(test, false) else { return };
+    course_with_fault(d, &format!("link cut {cut_s} s (two hosts)"), |d| {
+        d.hosts.cut_link();
+        // The fault itself: the link is down for this long.
+        std::thread::sleep(Duration::from_secs(cut_s));
+        d.hosts.restore_link();
+    });
+}
+
+/// The estimator on the robot killed with -9 mid-course and started again, through the shipped
+/// router's access policy: it resumes from the newest pose (kept by the bridge) and recovers the
+/// wheel states it missed from the bridge's cache.
+#[test]
+fn estimator_restarted_on_the_robot_resumes_through_the_policy() {
+    let test = "estimator_restarted_on_the_robot_resumes_through_the_policy";
     let Some(mut d) = Deployment::new(test, false) else { return };
+    // This test's own estimator on the robot, as robot.toml runs it.
+    d.no_estimator = true;
+    let users = d.etc.users().display().to_string();
+    let zenoh = d.etc.config("local.json5").display().to_string();
+    let connect = d.robot_local_endpoint();
+    let args = [
+        "estimator",
+        "--robot-config",
+        "configs/robot.toml",
+        "--robot",
+        "robot",
+        "--zenoh",
+        &zenoh,
+        "--connect",
+        &connect,
+        "--user",
+        "estimator",
+        "--credentials",
+        &users,
+    ];
+    let first = d.hosts.omni(Host::Robot, "estimator", &args, &[]);
+    d.procs.push(first);
+    let first = d.procs.len() - 1;
+    course_with_fault(d, "estimator restarted on the robot (two hosts)", |d| {
+        // Well into the first leg: the pose it resumes from is far from the origin.
+        let (far, _) = d.emulator.wait_for(Duration::from_secs(30), |r| truth_of(r).x > 0.2);
+        assert!(far, "the robot never got 0.2 m ahead");
+        d.procs[first].kill9();
+        // The fault itself: no estimator for half a second.
+        std::thread::sleep(Duration::from_millis(500));
+        let again = d.hosts.omni(Host::Robot, "estimator", &args, &[]);
+        d.procs.push(again);
+    });
+}
+
+/// Runs the test course across the link with `fault` injected once the robot moves; the course
+/// completes and the estimator's last pose is within 1 cm and 0.5 deg of the board's truth.
+fn course_with_fault(mut d: Deployment, case: &str, fault: impl FnOnce(&mut Deployment)) {
     d.start_robot(&[]);
     // Every pose, watched on the robot from the start (wherever the estimator runs).
     let (zenoh, users) = (d.etc.config("local.json5"), d.etc.users());
@@ -503,10 +554,7 @@ fn link_cut_mid_course(test: &str, cut_s: u64) {
         |r: &[MotorRecord]| duty_states(r).last().is_some_and(|(_, d)| d.iter().any(|x| *x != 0));
     let (moving, _) = d.emulator.wait_for(Duration::from_secs(60), is_moving);
     assert!(moving, "the robot never moved:\n{}", d.procs[laptop].log());
-    d.hosts.cut_link();
-    // The fault itself: the link is down for this long.
-    std::thread::sleep(Duration::from_secs(cut_s));
-    d.hosts.restore_link();
+    fault(&mut d);
     let status = d.procs[laptop].wait_exit(Duration::from_secs(90));
     assert!(
         status.is_some_and(|s| s.success()),
@@ -534,7 +582,7 @@ fn link_cut_mid_course(test: &str, cut_s: u64) {
     let cm = (est("x") - truth.x).hypot(est("y") - truth.y) * 100.0;
     let deg = omni_mecanum::se2::wrap_angle(est("theta") - truth.theta).abs().to_degrees();
     eprintln!(
-        "FAULT link cut {cut_s} s (two hosts): truth ({:.3}, {:.3}, {:.1} deg) estimate ({:.3}, {:.3}, \
+        "FAULT {case}: truth ({:.3}, {:.3}, {:.1} deg) estimate ({:.3}, {:.3}, \
          {:.1} deg): error {cm:.2} cm {deg:.2} deg",
         truth.x,
         truth.y,
