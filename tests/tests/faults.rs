@@ -106,13 +106,8 @@ impl Course {
     }
 
     /// Waits for the planner to finish the course (exit 0) and the robot to come to rest, then
-    /// compares the estimate with `expected(truth)`; prints and returns (cm, deg).
-    async fn finish(
-        mut self,
-        case: &str,
-        expected: impl Fn(Pose2) -> Pose2,
-        bounded: bool,
-    ) -> (f64, f64) {
+    /// prints the estimate's error against `expected(truth)` and checks it against the bound.
+    async fn finish(mut self, case: &str, expected: impl Fn(Pose2) -> Pose2) {
         let mut exited = None;
         until("the course to finish", Duration::from_secs(120), || {
             let planner = self.stack.proc("planner").expect("the planner");
@@ -142,16 +137,13 @@ impl Course {
             est.y,
             est.theta.to_degrees()
         );
-        if bounded {
-            let estimator = self.stack.proc("estimator").map(|p| p.log()).unwrap_or_default();
-            assert!(
-                cm <= BOUND_M * 100.0 && deg <= BOUND_DEG,
-                "{case}: estimate {est:?} vs truth {truth:?}: {cm:.2} cm, {deg:.2} deg\n\
-                 estimator log:\n{estimator}"
-            );
-        }
+        let estimator = self.stack.proc("estimator").map(|p| p.log()).unwrap_or_default();
+        assert!(
+            cm <= BOUND_M * 100.0 && deg <= BOUND_DEG,
+            "{case}: estimate {est:?} vs truth {truth:?}: {cm:.2} cm, {deg:.2} deg\n\
+             estimator log:\n{estimator}"
+        );
         self.node.close("test").await;
-        (cm, deg)
     }
 }
 
@@ -165,7 +157,7 @@ async fn router_outages(case: &str, outage: Duration, moments: &[Moment]) {
         tokio::time::sleep(outage).await;
         course.stack.start_router();
     }
-    course.finish(case, |t| t, true).await;
+    course.finish(case, |t| t).await;
 }
 
 /// The fault course's five kill points: two of them mid-rotation.
@@ -188,7 +180,7 @@ async fn router_killed_5s_into_the_seed_course_and_restarted_2s_later() {
     course.stack.kill_router();
     tokio::time::sleep(Duration::from_secs(2)).await;
     course.stack.start_router();
-    course.finish("router 5 s into the seed course, down 2 s", |t| t, true).await;
+    course.finish("router 5 s into the seed course, down 2 s", |t| t).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -208,7 +200,7 @@ async fn estimator_killed_mid_rotation_and_restarted() {
     course.stack.kill9("estimator");
     tokio::time::sleep(Duration::from_millis(500)).await;
     course.stack.respawn("estimator");
-    course.finish("estimator restarted mid-rotation", |t| t, true).await;
+    course.finish("estimator restarted mid-rotation", |t| t).await;
 }
 
 /// The new controller picks the goal up again and starts from rest: its first twist is within
@@ -235,7 +227,7 @@ async fn controller_killed_mid_course_and_restarted_resumes_without_a_jump() {
     tokio::time::sleep(Duration::from_millis(500)).await;
     let at = Instant::now();
     course.stack.respawn("controller");
-    course.finish("controller restarted mid-course", |t| t, true).await;
+    course.finish("controller restarted mid-course", |t| t).await;
     let twists = twists.lock().expect("twist log").clone();
     let first = twists
         .iter()
@@ -264,7 +256,7 @@ async fn simulator_restarted_mid_course_is_a_new_source_not_a_jump() {
         course.truth.peek().is_some_and(|t| t.msg.header.seq < old.header.seq)
     })
     .await;
-    course.finish("simulator restarted mid-course", |t| compose(old.pose, t), true).await;
+    course.finish("simulator restarted mid-course", |t| compose(old.pose, t)).await;
 }
 
 /// A recorder killed with -9 mid-run leaves a file readable up to its last chunk; one started
@@ -297,6 +289,6 @@ async fn recorder_killed_mid_run_leaves_a_readable_file_and_a_new_one_records_on
         stream(&second).0.iter().any(|m| m.channel.topic == pose_key)
     })
     .await;
-    course.finish("recorder killed mid-run", |t| t, true).await;
+    course.finish("recorder killed mid-run", |t| t).await;
     let _ = std::fs::remove_dir_all(&dir);
 }
