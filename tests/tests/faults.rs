@@ -256,6 +256,11 @@ async fn simulator_restarted_mid_course_is_a_new_source_not_a_jump() {
         course.truth.peek().is_some_and(|t| t.msg.header.seq < old.header.seq)
     })
     .await;
+    // It says so: a new source, taken as a new start rather than a jump.
+    until("the estimator to notice the new source", Duration::from_secs(10), || {
+        course.stack.proc("estimator").is_some_and(|p| p.log().contains("sender restarted"))
+    })
+    .await;
     course.finish("simulator restarted mid-course", |t| compose(old.pose, t)).await;
 }
 
