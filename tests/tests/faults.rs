@@ -5,7 +5,8 @@
 //! 1 cm and 0.5 deg of the simulator's truth (`sim/truth`). Each case prints its measured error
 //! (`FAULT <case>: ...`, shown with `--nocapture`); BENCHMARKS.md keeps the table.
 //!
-//! The two-host case (the link cut for 2 s) is in two_hosts.rs, beside its harness.
+//! The two-host cases (the link cut for 2 s and for longer than the links' lease, the robot's
+//! estimator restarted through the access policy) are in two_hosts.rs, beside their harness.
 
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};

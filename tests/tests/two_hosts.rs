@@ -7,7 +7,8 @@
 //! The MegaPi emulator runs in this test process: its pty is reachable from every namespace
 //! (the board on the robot's USB), and it timestamps every motor frame it receives.
 //!
-//! Needs root and `ip`; skips with the reason otherwise (and the TLS tests without openssl).
+//! Needs root and `ip`; skips with the reason otherwise (and the TLS tests without openssl),
+//! printed in `cargo test`'s output; under CI (`CI` set) a skip is a failure ([`omni_tests::skip`]).
 //! `cargo test -p omni-tests --test two_hosts`; the latency figures:
 //! `cargo test -p omni-tests --test two_hosts -- --ignored latency --nocapture`.
 
