@@ -1,13 +1,14 @@
 //! Laptop + robot on two network hosts (namespaces joined by a veth pair, hosts/mod.rs), with
 //! the shipped deployment configs (configs/zenoh/, configs/launch/robot*.toml and laptop*.toml,
-//! installed into a test /etc/omni by deploy/mod.rs): the robot runs the router and the motor
-//! bridge on an emulated MegaPi, the laptop the planner, controller and estimator as clients of
-//! the robot's router.
+//! installed into a test /etc/omni by deploy/mod.rs): the robot runs the router, the motor
+//! bridge on an emulated MegaPi and the estimator beside it, the laptop the planner and the
+//! controller as clients of the robot's router.
 //!
 //! The MegaPi emulator runs in this test process: its pty is reachable from every namespace
 //! (the board on the robot's USB), and it timestamps every motor frame it receives.
 //!
-//! Needs root and `ip`; skips with the reason otherwise (and the TLS tests without openssl).
+//! Needs root and `ip`; skips with the reason otherwise (and the TLS tests without openssl),
+//! printed in `cargo test`'s output; under CI (`CI` set) a skip is a failure ([`omni_tests::skip`]).
 //! `cargo test -p omni-tests --test two_hosts`; the latency figures:
 //! `cargo test -p omni-tests --test two_hosts -- --ignored latency --nocapture`.
 
@@ -126,6 +127,8 @@ struct Deployment {
     etc: EtcOmni,
     hosts: TwoHosts,
     tls: bool,
+    /// robot*.toml without its estimator (a benchmark publishes the poses instead).
+    no_estimator: bool,
     /// One deployment at a time: each is a dozen processes, and the deadman bound is measured
     /// to the millisecond, so they must not starve each other of the two cores.
     _serial: std::sync::MutexGuard<'static, ()>,
@@ -145,7 +148,15 @@ impl Deployment {
             return None;
         }
         let emulator = Emulator::start(EmulatorConfig::default()).expect("the MegaPi emulator");
-        Some(Deployment { procs: Vec::new(), emulator, etc, hosts, tls, _serial: serial })
+        Some(Deployment {
+            procs: Vec::new(),
+            emulator,
+            etc,
+            hosts,
+            tls,
+            no_estimator: false,
+            _serial: serial,
+        })
     }
 
     /// Where the laptop reaches the robot's router.
@@ -175,6 +186,7 @@ impl Deployment {
             .replace("/etc/omni/", &format!("{etc}/"))
             .replace("/dev/megapi", &self.emulator.path().display().to_string())
             .replace("configs/courses/seed-robot.toml", &course.display().to_string());
+        let text = if self.no_estimator { without_process(&text, "estimator") } else { text };
         let path = self.etc.dir.join(name);
         std::fs::write(&path, text).expect("write the launch file");
         path
@@ -260,6 +272,14 @@ impl Deployment {
             status.unwrap_or_else(|| panic!("omni {args:?} as {user} did not finish:\n{log}"));
         (status, log)
     }
+}
+
+/// A launch file's text without the `[[process]]` named `name`.
+fn without_process(text: &str, name: &str) -> String {
+    let mut parts = text.split("[[process]]");
+    let head = parts.next().unwrap_or_default().to_owned();
+    let named = format!("name = \"{name}\"");
+    parts.filter(|p| !p.contains(&named)).fold(head, |acc, p| acc + "[[process]]" + p)
 }
 
 /// What each port ran at, record by record: (time, duties by FORWARD's port order) after each.
@@ -436,6 +456,154 @@ fn cut_link_stops_the_motors_and_the_course_resumes_when_it_returns() {
     assert!(d.procs[robot].is_running(), "the robot's launch died:\n{}", d.procs[robot].log());
 }
 
+/// The emulated board's truth: the ideal plant (the simulator's, as `omni megapi-emulator
+/// --plant` drives it) run on every motor frame the board received, at its time.
+fn truth_of(records: &[MotorRecord]) -> omni_protocol::Pose2 {
+    let path = omni_tests::workspace().join("configs/robot.toml");
+    let robot: omni_mecanum::RobotConfig =
+        omni_mecanum::config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let wiring = robot.drive_model().wiring;
+    let plant_config = omni_simulator::PlantConfig::default();
+    let mut plant = omni_simulator::Plant::new(&robot, &plant_config, Default::default());
+    let mut duty = [0i16; 4];
+    let Some(mut at) = records.first().map(|r| r.at) else { return plant.pose() };
+    for r in records {
+        plant.step(duty, (r.at - at).as_secs_f64());
+        at = r.at;
+        if let Some(i) = wiring.iter().position(|w| w.port == r.port) {
+            duty[i] = r.duty * i16::from(wiring[i].sign);
+        }
+    }
+    plant.pose()
+}
+
+/// The fault-injection suite's two-host case (issue 13, tests/tests/faults.rs has the others):
+/// the link cut for 2 s mid-course. The laptop's sessions outlive that (the links' lease is 4 s),
+/// so what was published meanwhile crosses once the link is back.
+#[test]
+fn link_cut_for_2s_mid_course_costs_the_odometry_nothing() {
+    link_cut_mid_course("link_cut_for_2s_mid_course_costs_the_odometry_nothing", 2);
+}
+
+/// A cut longer than the links' lease: the router drops the laptop's sessions, and whatever
+/// the robot published meanwhile never reaches the laptop. The estimator runs beside the bridge
+/// (configs/launch/robot.toml), so its input never crossed the link: nothing is lost.
+#[test]
+fn link_cut_longer_than_the_lease_costs_the_odometry_nothing() {
+    link_cut_mid_course("link_cut_longer_than_the_lease_costs_the_odometry_nothing", 6);
+}
+
+fn link_cut_mid_course(test: &str, cut_s: u64) {
+    let Some(d) = Deployment::new(test, false) else { return };
+    course_with_fault(d, &format!("link cut {cut_s} s (two hosts)"), |d| {
+        d.hosts.cut_link();
+        // The fault itself: the link is down for this long.
+        std::thread::sleep(Duration::from_secs(cut_s));
+        d.hosts.restore_link();
+    });
+}
+
+/// The estimator on the robot killed with -9 mid-course and started again, through the shipped
+/// router's access policy: it resumes from the newest pose (kept by the bridge) and recovers the
+/// wheel states it missed from the bridge's cache.
+#[test]
+fn estimator_restarted_on_the_robot_resumes_through_the_policy() {
+    let test = "estimator_restarted_on_the_robot_resumes_through_the_policy";
+    let Some(mut d) = Deployment::new(test, false) else { return };
+    // This test's own estimator on the robot, as robot.toml runs it.
+    d.no_estimator = true;
+    let users = d.etc.users().display().to_string();
+    let zenoh = d.etc.config("local.json5").display().to_string();
+    let connect = d.robot_local_endpoint();
+    let args = [
+        "estimator",
+        "--robot-config",
+        "configs/robot.toml",
+        "--robot",
+        "robot",
+        "--zenoh",
+        &zenoh,
+        "--connect",
+        &connect,
+        "--user",
+        "estimator",
+        "--credentials",
+        &users,
+    ];
+    let first = d.hosts.omni(Host::Robot, "estimator", &args, &[]);
+    d.procs.push(first);
+    let first = d.procs.len() - 1;
+    course_with_fault(d, "estimator restarted on the robot (two hosts)", |d| {
+        // Well into the first leg: the pose it resumes from is far from the origin.
+        let (far, _) = d.emulator.wait_for(Duration::from_secs(30), |r| truth_of(r).x > 0.2);
+        assert!(far, "the robot never got 0.2 m ahead");
+        d.procs[first].kill9();
+        // The fault itself: no estimator for half a second.
+        std::thread::sleep(Duration::from_millis(500));
+        let again = d.hosts.omni(Host::Robot, "estimator", &args, &[]);
+        d.procs.push(again);
+    });
+}
+
+/// Runs the test course across the link with `fault` injected once the robot moves; the course
+/// completes and the estimator's last pose is within 1 cm and 0.5 deg of the board's truth.
+fn course_with_fault(mut d: Deployment, case: &str, fault: impl FnOnce(&mut Deployment)) {
+    d.start_robot(&[]);
+    // Every pose, watched on the robot from the start (wherever the estimator runs).
+    let (zenoh, users) = (d.etc.config("local.json5"), d.etc.users());
+    let (zenoh, users, connect) =
+        (zenoh.to_str().expect("utf-8"), users.to_str().expect("utf-8"), d.robot_local_endpoint());
+    let what = ["echo", "pose", "--json", "--robot", "robot"];
+    let auth =
+        ["--zenoh", zenoh, "--connect", &connect, "--user", "viewer", "--credentials", users];
+    let echo = d.hosts.omni(Host::Robot, "echo-pose", &[&what[..], &auth[..]].concat(), &[]);
+    d.procs.push(echo);
+    let echo = d.procs.len() - 1;
+    let laptop = d.launch(Host::Laptop, &[]);
+    let is_moving =
+        |r: &[MotorRecord]| duty_states(r).last().is_some_and(|(_, d)| d.iter().any(|x| *x != 0));
+    let (moving, _) = d.emulator.wait_for(Duration::from_secs(60), is_moving);
+    assert!(moving, "the robot never moved:\n{}", d.procs[laptop].log());
+    fault(&mut d);
+    let status = d.procs[laptop].wait_exit(Duration::from_secs(90));
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "the course did not complete after the link came back ({status:?}):\n{}",
+        d.procs[laptop].log()
+    );
+    let records = wait_all_zero(&d.emulator, Duration::from_secs(5));
+    let truth = truth_of(&records);
+    // The estimator's newest pose at rest, as the robot's echo saw it.
+    let last_pose = |echo: &NsProc| -> Option<serde_json::Value> {
+        let log = echo.log();
+        let line = log.lines().rev().find(|l| l.starts_with('{'))?;
+        serde_json::from_str(line).ok()
+    };
+    let at_rest = |v: &serde_json::Value| {
+        ["vx", "vy", "wz"].iter().all(|k| v["twist"][k].as_f64() == Some(0.0))
+    };
+    // (An estimator that stopped with the laptop's launch never publishes one: its last pose.)
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !last_pose(&d.procs[echo]).is_some_and(|v| at_rest(&v)) && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let v = last_pose(&d.procs[echo]).expect("no pose at all");
+    let est = |k: &str| v["pose"][k].as_f64().unwrap_or(f64::NAN);
+    let cm = (est("x") - truth.x).hypot(est("y") - truth.y) * 100.0;
+    let deg = omni_mecanum::se2::wrap_angle(est("theta") - truth.theta).abs().to_degrees();
+    eprintln!(
+        "FAULT {case}: truth ({:.3}, {:.3}, {:.1} deg) estimate ({:.3}, {:.3}, \
+         {:.1} deg): error {cm:.2} cm {deg:.2} deg",
+        truth.x,
+        truth.y,
+        truth.theta.to_degrees(),
+        est("x"),
+        est("y"),
+        est("theta").to_degrees()
+    );
+    assert!(cm <= 1.0 && deg <= 0.5, "estimate {v} vs truth {truth:?}: {cm:.2} cm {deg:.2} deg");
+}
+
 /// Nobody without a password gets a session; an authenticated user who is not a commander
 /// (`planner`) publishes twists that never reach a motor; the `operator` drives.
 fn strangers_and_planners_cannot_move_the_robot(test: &str, tls: bool) {
@@ -462,6 +630,8 @@ fn strangers_and_planners_cannot_move_the_robot(test: &str, tls: bool) {
         echo.1
     );
 
+    robot_users_hold_only_on_the_robot(&mut d);
+
     let status = d.drive("planner", &["--vx", "0.2", "--duration", "1", "--wait", "10"]);
     assert!(status.success(), "omni drive as planner: {status}");
     let records = d.emulator.records();
@@ -481,6 +651,42 @@ fn strangers_and_planners_cannot_move_the_robot(test: &str, tls: bool) {
         d.iter().zip(FORWARD).all(|(duty, (_, sign))| *duty != 0 && duty.signum() == sign)
     });
     assert!(forward, "the operator's drive did not move the robot forward: {records:?}");
+}
+
+/// The estimator and the bridge run on the robot: their users' rights hold on its loopback only
+/// (configs/zenoh/robot*.json5). A pose put as `estimator` from the laptop never arrives; the
+/// same put on the robot does.
+fn robot_users_hold_only_on_the_robot(d: &mut Deployment) {
+    let users = d.etc.users();
+    let watch = d.hosts.probe(
+        Host::Robot,
+        "watch-poses",
+        &job(serde_json::json!({
+            "job": "watch_poses", "zenoh": d.etc.config("local.json5"),
+            "connect": d.robot_local_endpoint(), "user": "viewer", "credentials": users,
+        })),
+    );
+    d.procs.push(watch);
+    let watch = d.procs.len() - 1;
+    omni_tests::eventually("the pose watcher", Duration::from_secs(20), || {
+        d.procs[watch].probe_lines().iter().any(|l| l == "watching")
+    });
+    let put = |host: Host, zenoh: PathBuf, connect: String, x: f64| {
+        let job = job(serde_json::json!({
+            "job": "put_poses", "zenoh": zenoh, "connect": connect, "user": "estimator",
+            "credentials": users, "x": x,
+        }));
+        let mut p = d.hosts.probe(host, &format!("put-poses-{x}"), &job);
+        let status = p.wait_exit(Duration::from_secs(30));
+        assert!(status.is_some_and(|s| s.success()), "put_poses failed:\n{}", p.log());
+    };
+    put(Host::Laptop, d.laptop_config(), d.endpoint(), 42.0);
+    put(Host::Robot, d.etc.config("local.json5"), d.robot_local_endpoint(), 43.0);
+    omni_tests::eventually("the robot's own put to arrive", Duration::from_secs(10), || {
+        d.procs[watch].probe_lines().iter().any(|l| l == "pose 43")
+    });
+    let lines = d.procs[watch].probe_lines();
+    assert!(!lines.iter().any(|l| l == "pose 42"), "a pose from the laptop as estimator arrived");
 }
 
 #[test]
@@ -547,8 +753,9 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[i.min(sorted.len() - 1)]
 }
 
-/// The laptop publishes poses (in place of the estimator) at 50 Hz to its controller; the robot's
-/// bridge writes the resulting wheel duties to the emulated MegaPi (no baud-rate emulation: the
+/// The robot publishes poses (in place of its estimator) at 50 Hz to the laptop's controller,
+/// whose twists come back across the link; the robot's bridge writes the resulting wheel duties
+/// to the emulated MegaPi (no baud-rate emulation: the
 /// time is that of the bridge's write reaching the pty). Plain TCP, then mutual TLS.
 #[test]
 #[ignore = "a benchmark: cargo test -p omni-tests --test two_hosts -- --ignored latency --nocapture"]
@@ -556,6 +763,8 @@ fn latency_pose_to_serial_write_across_the_link() {
     let test = "latency_pose_to_serial_write_across_the_link";
     for tls in [false, true] {
         let Some(mut d) = Deployment::new(test, tls) else { return };
+        // The probe's poses stand in for the estimator's.
+        d.no_estimator = true;
         d.start_robot(&[]);
         let zenoh = d.laptop_config().display().to_string();
         let users = d.etc.users().display().to_string();
@@ -580,12 +789,14 @@ fn latency_pose_to_serial_write_across_the_link() {
         );
         d.procs.push(controller);
         let count = 1000;
+        // On the robot, where the estimator runs (the estimator's rights hold on loopback only).
         let job = job(serde_json::json!({
-            "job": "latency", "zenoh": zenoh, "connect": endpoint, "user": "estimator",
+            "job": "latency", "zenoh": d.etc.config("local.json5"),
+            "connect": d.robot_local_endpoint(), "user": "estimator",
             "goal_user": "planner", "credentials": users, "count": count, "warmup": 50,
             "period_ms": 20,
         }));
-        let mut probe = d.hosts.probe(Host::Laptop, "latency", &job);
+        let mut probe = d.hosts.probe(Host::Robot, "latency", &job);
         let status = probe.wait_exit(Duration::from_secs(120));
         assert!(status.is_some_and(|s| s.success()), "the latency probe failed:\n{}", probe.log());
         let poses: Vec<i128> = probe
@@ -628,6 +839,8 @@ fn probe() {
         Some("open") => rt.block_on(probe_open(&job)),
         Some("watch_alive") => rt.block_on(probe_watch_alive(&job)),
         Some("latency") => rt.block_on(probe_latency(&job)),
+        Some("watch_poses") => rt.block_on(probe_watch_poses(&job)),
+        Some("put_poses") => rt.block_on(probe_put_poses(&job)),
         other => panic!("unknown probe job {other:?}"),
     }
 }
@@ -678,6 +891,50 @@ async fn probe_watch_alive(job: &serde_json::Value) {
         .expect("liveliness subscriber");
     println!("PROBE watching");
     std::future::pending::<()>().await;
+}
+
+/// `watch_poses`: prints `pose X` for every `state/pose` whose x is a whole number (the test's
+/// marks; the estimator's own poses are not) until killed.
+async fn probe_watch_poses(job: &serde_json::Value) {
+    let config = omni_runtime::session::config(&zenoh_args(job)).expect("probe config");
+    let session = zenoh::open(config).await.expect("the watcher opens a session");
+    let _subscriber = session
+        .declare_subscriber("omni/robot/state/pose")
+        .callback(|s| {
+            let bytes = s.payload().to_bytes();
+            if let Ok(p) = omni_protocol::decode::<omni_protocol::PoseEstimate>(&bytes)
+                && p.pose.x.fract() == 0.0
+                && p.pose.x != 0.0
+            {
+                println!("PROBE pose {}", p.pose.x);
+            }
+        })
+        .await
+        .expect("pose subscriber");
+    println!("PROBE watching");
+    std::future::pending::<()>().await;
+}
+
+/// `put_poses`: puts 20 poses at x = `x` on `state/pose`, 20 ms apart, then closes.
+async fn probe_put_poses(job: &serde_json::Value) {
+    use omni_protocol::{Header, Message as _, Pose2, PoseEstimate, Twist2};
+    let config = omni_runtime::session::config(&zenoh_args(job)).expect("probe config");
+    let session = zenoh::open(config).await.expect("the probe opens a session");
+    let x = job["x"].as_f64().expect("x");
+    for i in 0..20 {
+        let pose = PoseEstimate {
+            header: Header::new(i, 0),
+            pose: Pose2::new(x, 0.0, 0.0),
+            twist: Twist2::ZERO,
+            gaps: 0,
+            last_gap_s: 0.0,
+        };
+        let bytes = omni_protocol::encode(&pose);
+        // A refused put is dropped at the router: the sender is not told.
+        let _ = session.put("omni/robot/state/pose", bytes).encoding(PoseEstimate::ENCODING).await;
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let _ = session.close().await;
 }
 
 /// `latency`: waits for the controller, gives it a far goal (as `goal_user`: only the planner
