@@ -242,16 +242,50 @@ async fn controller_killed_mid_course_and_restarted_resumes_without_a_jump() {
 }
 
 /// A new simulator starts its plant (and its wheel angles) afresh at the origin. The estimator
-/// must not integrate the jump in the angles: its estimate ends where the old truth stopped
-/// composed with what the new plant did.
+/// must not integrate the jump in the angles: its estimate ends where the old plant was at the
+/// last wheel state the estimator had from it, composed with what the new plant did. What the
+/// old plant did after that sample (at most one 20 ms period, up to 0.8 deg mid-turn, on a
+/// loaded machine the samples a SIGKILL caught in the process's send queue) went with it:
+/// nobody can know it, so it is printed, not held against the estimator.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn simulator_restarted_mid_course_is_a_new_source_not_a_jump() {
     let mut course = Course::start("fault-simulator", COURSE).await;
+    // Every truth with its stamp: the old plant's pose at the estimator's last sample from it.
+    let truths = Arc::new(Mutex::new(Vec::<PoseEstimate>::new()));
+    let _all_truths = {
+        let truths = truths.clone();
+        let key = format!("omni/{}/{}", course.stack.robot, Topic::SimTruth.as_str());
+        course
+            .node
+            .subscribe_raw(&key, move |s| {
+                if let Ok(t) = omni_protocol::decode::<PoseEstimate>(&s.payload()) {
+                    truths.lock().expect("truths").push(t);
+                }
+            })
+            .await
+            .expect("subscribe sim/truth")
+    };
     course.wait(Moment::Driving(2)).await;
     course.stack.kill9("simulator");
     // Its last samples still in flight arrive meanwhile.
     tokio::time::sleep(Duration::from_millis(500)).await;
-    let old = course.truth_now();
+    let last_pose = course.pose.peek().expect("the estimator publishes").msg;
+    let old = {
+        // A pose is stamped with the wheel state it integrated through; the truth of the same
+        // step is published right after it.
+        let truths = truths.lock().expect("truths");
+        let at = last_pose.header.stamp_ns.saturating_sub(1_000_000);
+        truths.iter().find(|t| t.header.stamp_ns >= at).or(truths.last()).cloned()
+    }
+    .expect("the old simulator's truth");
+    let final_old = course.truth_now();
+    let lost = (final_old.pose.x - old.pose.x).hypot(final_old.pose.y - old.pose.y) * 100.0;
+    eprintln!(
+        "FAULT simulator kill -9: its plant moved {lost:.2} cm {:.2} deg after the last wheel \
+         state the estimator had from it",
+        wrap_angle(final_old.pose.theta - old.pose.theta).abs().to_degrees()
+    );
+    let old = PoseEstimate { pose: old.pose, ..final_old };
     course.stack.respawn("simulator");
     until("the new simulator's truth", Duration::from_secs(10), || {
         course.truth.peek().is_some_and(|t| t.msg.header.seq < old.header.seq)
