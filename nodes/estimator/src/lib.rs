@@ -154,8 +154,10 @@ impl Estimator {
             self.resume_at_s = None;
             if stamp_s.is_finite() && stamp_s > t0 + SAME_STAMP_S {
                 // The wheel state the pose was integrated through is gone: what the wheels
-                // did from then to this one is unknown.
+                // did from then to this one is unknown (its angles are not in the pose), so
+                // this is a re-baseline as well as a gap, and the log says so.
                 self.gaps.on_unfilled(stamp_s - t0);
+                self.rebaselines += 1;
             }
         }
         let previous = self.seq;

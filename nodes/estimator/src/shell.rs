@@ -110,7 +110,11 @@ pub async fn run(node: &Node, estimator: Estimator, start: Start) -> Result<()> 
         (gaps, rebaselines) = (estimator.gaps().count(), estimator.rebaselines());
         let last_gap_s = estimator.gaps().last_s();
         if gap && rebaselined {
-            warn!(gaps, last_gap_s, "a gap in the wheel states too long to bridge: re-baselined");
+            warn!(
+                gaps,
+                last_gap_s,
+                "a gap in the wheel states with no wheel state at its start: re-baselined, the motion in it lost"
+            );
         } else if gap {
             warn!(
                 gaps,

@@ -279,6 +279,6 @@ fn resuming_skips_what_the_pose_holds_and_integrates_the_rest() {
     let mut late = Estimator::new(G, Pose2::default()).resume_from(&last, history[60].1);
     late.on_wheels(&history[70].0, history[70].1);
     let p = late.on_wheels(&history[71].0, history[71].1);
-    assert_eq!(p.gaps, 3);
+    assert_eq!((p.gaps, late.rebaselines()), (3, 1), "lost, and said so");
     assert!((p.last_gap_s - 0.2).abs() < 1e-9, "{}", p.last_gap_s);
 }
