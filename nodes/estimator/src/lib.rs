@@ -56,6 +56,8 @@ pub struct Estimator {
     /// The stamp of the pose resumed from, until the wheel state it was integrated through
     /// (or a later one) arrives, seconds.
     resume_at_s: Option<f64>,
+    /// Why the newest re-baseline happened (for the log: a user needs to know which guard).
+    last_rebaseline: Option<String>,
 }
 
 /// A wheel that turned less than this did not turn (rounding of the cumulative angles), rad.
@@ -101,6 +103,7 @@ impl Estimator {
             rebaselines: 0,
             gaps: Gaps::default(),
             resume_at_s: None,
+            last_rebaseline: None,
         }
     }
 
@@ -158,6 +161,11 @@ impl Estimator {
                 // this is a re-baseline as well as a gap, and the log says so.
                 self.gaps.on_unfilled(stamp_s - t0);
                 self.rebaselines += 1;
+                self.last_rebaseline = Some(format!(
+                    "the wheel state of the pose resumed from is gone; the first one there is \
+                     came {:.3} s later",
+                    stamp_s - t0
+                ));
             }
         }
         let previous = self.seq;
@@ -176,6 +184,23 @@ impl Estimator {
             None => {}
             Some(t) => {
                 self.rebaselines += 1;
+                let dt = stamp_s - t;
+                let most = turned.iter().fold(0.0_f64, |m, a| m.max(a.abs()));
+                self.last_rebaseline = Some(if restarted {
+                    format!(
+                        "sequence number {} after {} (the sender restarted)",
+                        wheels.header.seq,
+                        previous.unwrap_or_default()
+                    )
+                } else if !finite {
+                    "non-finite omegas or angles".to_owned()
+                } else if !(dt.is_finite() && dt >= 0.0) {
+                    format!("stamp interval {dt:.3} s")
+                } else {
+                    format!(
+                        "a wheel turned {most:.2} rad in {dt:.4} s (a restart the sequence missed)"
+                    )
+                });
                 if finite && (restarted || !bridgeable(stamp_s - t, &turned)) {
                     // A restart, or angles no wheel can turn: what came before is not this
                     // sender's, so nothing it missed is owed.
@@ -282,6 +307,11 @@ impl Estimator {
     }
 
     /// Samples whose interval was not integrated (or whose omegas were not finite).
+    /// Why the newest re-baseline happened, in words.
+    pub fn last_rebaseline(&self) -> Option<&str> {
+        self.last_rebaseline.as_deref()
+    }
+
     pub fn rebaselines(&self) -> u64 {
         self.rebaselines
     }

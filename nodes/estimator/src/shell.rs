@@ -109,10 +109,12 @@ pub async fn run(node: &Node, estimator: Estimator, start: Start) -> Result<()> 
         let rebaselined = estimator.rebaselines() != rebaselines;
         (gaps, rebaselines) = (estimator.gaps().count(), estimator.rebaselines());
         let last_gap_s = estimator.gaps().last_s();
+        let why = estimator.last_rebaseline().unwrap_or_default();
         if gap && rebaselined {
             warn!(
                 gaps,
                 last_gap_s,
+                why,
                 "a gap in the wheel states with no wheel state at its start: re-baselined, the motion in it lost"
             );
         } else if gap {
@@ -125,6 +127,7 @@ pub async fn run(node: &Node, estimator: Estimator, start: Start) -> Result<()> 
         } else if rebaselined {
             warn!(
                 rebaselines,
+                why,
                 "wheel state interval out of range: re-baselined (sender restarted or samples lost)"
             );
         }
