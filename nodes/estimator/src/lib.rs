@@ -57,7 +57,7 @@ pub struct Estimator {
     /// (or a later one) arrives, seconds.
     resume_at_s: Option<f64>,
     /// Why the newest re-baseline happened (for the log: a user needs to know which guard).
-    last_rebaseline: Option<String>,
+    last_rebaseline: Option<Rebaseline>,
 }
 
 /// A wheel that turned less than this did not turn (rounding of the cumulative angles), rad.
@@ -65,6 +65,43 @@ const MOVED_RAD: f64 = 1e-9;
 
 /// Stamps this close are the same wheel state (they are copied, as nanoseconds), seconds.
 const SAME_STAMP_S: f64 = 1e-6;
+
+/// Why the estimator re-baselined (see the module docs): which guard, with its numbers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Rebaseline {
+    /// The wheel state of the pose resumed from is gone; the first there is came this much later.
+    ResumedStateGone { after_s: f64 },
+    /// A sequence number that did not grow.
+    SenderRestarted { seq: u64, previous: u64 },
+    /// Omegas or angles that are not finite.
+    NonFinite,
+    /// A stamp interval that is negative or not finite, seconds.
+    Stamp { dt_s: f64 },
+    /// A wheel turned more than any wheel can in the interval.
+    Implausible { turned_rad: f64, dt_s: f64 },
+}
+
+impl std::fmt::Display for Rebaseline {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            Rebaseline::ResumedStateGone { after_s } => write!(
+                f,
+                "the wheel state of the pose resumed from is gone; the first one there is came \
+                 {after_s:.3} s later"
+            ),
+            Rebaseline::SenderRestarted { seq, previous } => {
+                write!(f, "sequence number {seq} after {previous} (the sender restarted)")
+            }
+            Rebaseline::NonFinite => write!(f, "non-finite omegas or angles"),
+            Rebaseline::Stamp { dt_s } => write!(f, "stamp interval {dt_s:.3} s"),
+            Rebaseline::Implausible { turned_rad, dt_s } => write!(
+                f,
+                "a wheel turned {turned_rad:.2} rad in {dt_s:.4} s (a restart the sequence \
+                 numbers missed)"
+            ),
+        }
+    }
+}
 
 /// No wheel of this robot turns faster (about 14 rad/s at full duty): an interval whose angles
 /// say otherwise is not one sender's (it restarted, its angles from zero), rad/s.
@@ -161,11 +198,7 @@ impl Estimator {
                 // this is a re-baseline as well as a gap, and the log says so.
                 self.gaps.on_unfilled(stamp_s - t0);
                 self.rebaselines += 1;
-                self.last_rebaseline = Some(format!(
-                    "the wheel state of the pose resumed from is gone; the first one there is \
-                     came {:.3} s later",
-                    stamp_s - t0
-                ));
+                self.last_rebaseline = Some(Rebaseline::ResumedStateGone { after_s: stamp_s - t0 });
             }
         }
         let previous = self.seq;
@@ -186,20 +219,19 @@ impl Estimator {
                 self.rebaselines += 1;
                 let dt = stamp_s - t;
                 let most = turned.iter().fold(0.0_f64, |m, a| m.max(a.abs()));
+                // A value, not a string: the lockstep steps through here every tick and a tick
+                // allocates nothing.
                 self.last_rebaseline = Some(if restarted {
-                    format!(
-                        "sequence number {} after {} (the sender restarted)",
-                        wheels.header.seq,
-                        previous.unwrap_or_default()
-                    )
+                    Rebaseline::SenderRestarted {
+                        seq: wheels.header.seq,
+                        previous: previous.unwrap_or_default(),
+                    }
                 } else if !finite {
-                    "non-finite omegas or angles".to_owned()
+                    Rebaseline::NonFinite
                 } else if !(dt.is_finite() && dt >= 0.0) {
-                    format!("stamp interval {dt:.3} s")
+                    Rebaseline::Stamp { dt_s: dt }
                 } else {
-                    format!(
-                        "a wheel turned {most:.2} rad in {dt:.4} s (a restart the sequence missed)"
-                    )
+                    Rebaseline::Implausible { turned_rad: most, dt_s: dt }
                 });
                 if finite && (restarted || !bridgeable(stamp_s - t, &turned)) {
                     // A restart, or angles no wheel can turn: what came before is not this
@@ -307,9 +339,9 @@ impl Estimator {
     }
 
     /// Samples whose interval was not integrated (or whose omegas were not finite).
-    /// Why the newest re-baseline happened, in words.
-    pub fn last_rebaseline(&self) -> Option<&str> {
-        self.last_rebaseline.as_deref()
+    /// Why the newest re-baseline happened.
+    pub fn last_rebaseline(&self) -> Option<Rebaseline> {
+        self.last_rebaseline
     }
 
     pub fn rebaselines(&self) -> u64 {

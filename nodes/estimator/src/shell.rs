@@ -109,7 +109,7 @@ pub async fn run(node: &Node, estimator: Estimator, start: Start) -> Result<()> 
         let rebaselined = estimator.rebaselines() != rebaselines;
         (gaps, rebaselines) = (estimator.gaps().count(), estimator.rebaselines());
         let last_gap_s = estimator.gaps().last_s();
-        let why = estimator.last_rebaseline().unwrap_or_default();
+        let why = estimator.last_rebaseline().map(|r| r.to_string()).unwrap_or_default();
         if gap && rebaselined {
             warn!(
                 gaps,
