@@ -108,8 +108,8 @@ message!(WheelDutyCmd, "omni.WheelDutyCmd", 1, Topic::CmdWheelDuty, WheelDutyCmd
 // Version 2: cumulative wheel angles.
 message!(WheelState, "omni.WheelState", 2, Topic::StateWheels, WheelState::check);
 message!(BridgeStatus, "omni.BridgeStatus", 1, Topic::StateBridge, BridgeStatus::check);
-// Version 2: `gaps` and `last_gap_s`.
-message!(PoseEstimate, "omni.PoseEstimate", 2, Topic::StatePose, PoseEstimate::check);
+// Version 2: `gaps` and `last_gap_s`. Version 3: `through` (the wheel state integrated through).
+message!(PoseEstimate, "omni.PoseEstimate", 3, Topic::StatePose, PoseEstimate::check);
 
 /// Encodes a message: version byte, then bincode.
 pub fn encode<T: Message>(msg: &T) -> Vec<u8> {

@@ -21,4 +21,4 @@ pub use codec::{AnyMessage, DecodeError, Message, decode, encode};
 pub use common::{Header, Pose2, Twist2, Wheel};
 pub use keys::{Key, KeyArgError, KeyError, RobotName, RobotScope, SourceName, Topic};
 pub use plan::{Goal, GoalState, GoalStatus, Hold, Tolerance};
-pub use state::{BridgeStatus, LinkStatus, PoseEstimate, WheelState};
+pub use state::{BridgeStatus, LinkStatus, PoseEstimate, WheelMark, WheelState};

@@ -54,18 +54,52 @@ pub struct PoseEstimate {
     pub gaps: u64,
     /// The length of the newest such gap, seconds (0 before the first).
     pub last_gap_s: f64,
+    /// The wheel state this pose was integrated through (`None` for ground truth): a
+    /// restarted estimator carries on from it, whatever wheel state comes next.
+    pub through: Option<WheelMark>,
+}
+
+/// Where a pose stands in the `state/wheels` stream: the sequence number, omegas and cumulative
+/// angles of the wheel state it was integrated through. A restarted estimator integrates from
+/// these angles to the next wheel state it gets, so what the wheels turned after the pose is
+/// never lost, even when the cache no longer holds that wheel state.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+pub struct WheelMark {
+    /// The wheel state's header sequence number.
+    pub seq: u64,
+    /// Its omegas, rad/s (held from its stamp on).
+    pub omega: [f64; 4],
+    /// Its cumulative angles, rad.
+    pub angle_rad: [f64; 4],
+}
+
+impl WheelMark {
+    /// The mark of `wheels`.
+    pub fn of(wheels: &WheelState) -> Self {
+        Self { seq: wheels.header.seq, omega: wheels.omega, angle_rad: wheels.angle_rad }
+    }
 }
 
 impl PoseEstimate {
     /// A pose and a twist, no gaps, a header for the publisher to fill in.
     pub fn new(pose: Pose2, twist: Twist2) -> Self {
-        Self { header: Header::default(), pose, twist, gaps: 0, last_gap_s: 0.0 }
+        Self { header: Header::default(), pose, twist, gaps: 0, last_gap_s: 0.0, through: None }
     }
 
     pub(crate) fn check(&self) -> Result<(), InvalidValue> {
         self.pose.check("PoseEstimate.pose")?;
         self.twist.check("PoseEstimate.twist")?;
-        finite("PoseEstimate", "last_gap_s", self.last_gap_s)
+        finite("PoseEstimate", "last_gap_s", self.last_gap_s)?;
+        if let Some(mark) = &self.through {
+            for w in mark.omega {
+                finite("PoseEstimate", "through.omega", w)?;
+            }
+            for a in mark.angle_rad {
+                finite("PoseEstimate", "through.angle_rad", a)?;
+            }
+        }
+        Ok(())
     }
 }
 

@@ -90,8 +90,12 @@ proptest! {
 
     #[test]
     fn pose_estimate_round_trips(h in header(), p in pose(), t in twist(), gaps in any::<u64>(),
-                                 last_gap_s in 0.0f64..1e6) {
-        round_trip(PoseEstimate { header: h, pose: p, twist: t, gaps, last_gap_s });
+                                 last_gap_s in 0.0f64..1e6,
+                                 through in prop::option::of((any::<u64>(),
+                                     prop::array::uniform4(finite()),
+                                     prop::array::uniform4(finite())))) {
+        let through = through.map(|(seq, omega, angle_rad)| WheelMark { seq, omega, angle_rad });
+        round_trip(PoseEstimate { header: h, pose: p, twist: t, gaps, last_gap_s, through });
     }
 }
 
@@ -106,6 +110,11 @@ fn pose_estimate() -> PoseEstimate {
         twist: Twist2::new(0.125, 0.0, -0.5),
         gaps: 3,
         last_gap_s: 2.5,
+        through: Some(WheelMark {
+            seq: 9,
+            omega: [1.0, -1.0, 0.0, 2.0],
+            angle_rad: [0.5, 0.0, 0.0, 0.0],
+        }),
     }
 }
 
@@ -179,7 +188,10 @@ fn every_decode_error_kind() {
         twist: Twist2::ZERO,
         gaps: 0,
         last_gap_s: 0.0,
+        through: Some(WheelMark { seq: 1, omega: [0.0; 4], angle_rad: [0.0, f64::NAN, 0.0, 0.0] }),
     };
+    assert!(matches!(decode::<PoseEstimate>(&encode(&p)), Err(DecodeError::Invalid { .. })));
+    p.through = None;
     p.pose.theta = f64::INFINITY;
     assert!(matches!(decode::<PoseEstimate>(&encode(&p)), Err(DecodeError::Invalid { .. })));
 }
@@ -190,7 +202,7 @@ fn encodings_name_type_and_version() {
     assert_eq!(parse_encoding(TwistCmd::ENCODING), Some(("omni.TwistCmd", 1)));
     assert_eq!(parse_encoding("text/plain"), None);
     let err = check_encoding::<TwistCmd>(PoseEstimate::ENCODING).unwrap_err().to_string();
-    assert!(err.contains("omni.TwistCmd/1") && err.contains("omni.PoseEstimate/2"), "{err}");
+    assert!(err.contains("omni.TwistCmd/1") && err.contains("omni.PoseEstimate/3"), "{err}");
     assert!(check_encoding::<TwistCmd>(TwistCmd::ENCODING).is_ok());
 }
 
@@ -263,22 +275,34 @@ fn wire_md_pose_estimate_dump_is_exact() {
 }
 
 #[test]
-fn a_v1_pose_estimate_names_both_versions() {
-    // What a version-1 estimator sent: no gap fields.
-    let mut v1 = encode(&pose_estimate());
-    v1.truncate(v1.len() - 9);
-    v1[0] = 1;
-    let err = decode::<PoseEstimate>(&v1).unwrap_err();
-    assert_eq!(err, DecodeError::UnknownVersion { ty: "omni.PoseEstimate", got: 1, expected: 2 });
-    assert!(
-        err.to_string().contains("version 1") && err.to_string().contains("version 2"),
-        "{err}"
-    );
-    assert_eq!(PoseEstimate::ENCODING, "application/x-omni-bincode;omni.PoseEstimate/2");
+fn older_pose_estimates_name_both_versions() {
+    // What version-2 and version-1 estimators sent: no `through` (its `None` tag is the last
+    // byte), and no gap fields either.
+    let p = PoseEstimate { through: None, ..pose_estimate() };
+    for (version, cut) in [(2u8, 1), (1, 1 + 9)] {
+        let mut old = encode(&p);
+        old.truncate(old.len() - cut);
+        old[0] = version;
+        let err = decode::<PoseEstimate>(&old).unwrap_err();
+        assert_eq!(
+            err,
+            DecodeError::UnknownVersion { ty: "omni.PoseEstimate", got: version, expected: 3 }
+        );
+        let text = err.to_string();
+        assert!(
+            text.contains(&format!("version {version}")) && text.contains("version 3"),
+            "{err}"
+        );
+    }
+    assert_eq!(PoseEstimate::ENCODING, "application/x-omni-bincode;omni.PoseEstimate/3");
     let mut p = pose_estimate();
     p.last_gap_s = f64::NAN;
     let err = decode::<PoseEstimate>(&encode(&p)).unwrap_err();
     assert!(err.to_string().contains("last_gap_s"), "{err}");
+    let mut p = pose_estimate();
+    p.through.as_mut().unwrap().omega[2] = f64::INFINITY;
+    let err = decode::<PoseEstimate>(&encode(&p)).unwrap_err();
+    assert!(err.to_string().contains("through.omega"), "{err}");
 }
 
 #[test]

@@ -928,6 +928,7 @@ async fn probe_put_poses(job: &serde_json::Value) {
             twist: Twist2::ZERO,
             gaps: 0,
             last_gap_s: 0.0,
+            through: None,
         };
         let bytes = omni_protocol::encode(&pose);
         // A refused put is dropped at the router: the sender is not told.
@@ -980,6 +981,7 @@ async fn probe_latency(job: &serde_json::Value) {
             twist: Twist2::ZERO,
             gaps: 0,
             last_gap_s: 0.0,
+            through: None,
         };
         let t = mono_ns();
         poses.put(pose).await.expect("put pose");

@@ -15,6 +15,7 @@ fn pose(seq: u64) -> PoseEstimate {
         twist: Twist2::new(1e-9, 0.3, -0.0),
         gaps: 0,
         last_gap_s: 0.0,
+        through: None,
     }
 }
 
@@ -104,6 +105,7 @@ fn json_round_trip_is_exact_for_any_float() {
             twist: Twist2::new(next() % 1.0, 0.1 * 3.0, 3.2800000000000002),
             gaps: 0,
             last_gap_s: 0.0,
+            through: None,
         };
         let json = serde_json::to_vec(&p).unwrap();
         let back: PoseEstimate = serde_json::from_slice(&json).unwrap();

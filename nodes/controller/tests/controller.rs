@@ -33,6 +33,7 @@ fn pose(x: f64, y: f64, theta: f64) -> PoseEstimate {
         twist: Twist2::ZERO,
         gaps: 0,
         last_gap_s: 0.0,
+        through: None,
     }
 }
 

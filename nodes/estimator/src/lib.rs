@@ -23,16 +23,20 @@
 //! when the angles show one change of duties). [`Estimator::max_interval_s`] bounds only
 //! [`Estimator::advance_to`], which guesses by holding the newest omegas.
 //!
-//! A restarted estimator resumes ([`Estimator::resume_from`]) from the last pose published:
-//! wheel states stamped before that pose are already in it and skipped, the one it was
-//! integrated through is the baseline, and if that one is gone the interval up to the first
-//! one there is is a gap.
+//! A restarted estimator resumes ([`Estimator::resume_from`]) from the last pose published: the
+//! pose carries the wheel state it was integrated through ([`omni_protocol::WheelMark`]: its
+//! sequence number, omegas and angles), which becomes the baseline, so the estimator carries on
+//! exactly as the one that died would have. Wheel states up to that pose's stamp (the cache's
+//! history) are already in it and skipped ([`Estimator::in_pose`]); the first one after it is
+//! an ordinary interval, a gap if samples between are gone, bridged by the angles either way.
+//! A pose without a mark (not an estimator's) makes the first wheel state the baseline, and if
+//! that one is later than the pose, the motion in between is lost, counted and said.
 
 pub mod gaps;
 pub mod shell;
 
 use omni_mecanum::{Geometry, frames, integrate_body_twist};
-use omni_protocol::{Header, Pose2, PoseEstimate, Twist2, WheelState};
+use omni_protocol::{Header, Pose2, PoseEstimate, Twist2, WheelMark, WheelState};
 
 pub use gaps::Gaps;
 
@@ -53,9 +57,10 @@ pub struct Estimator {
     max_interval_s: f64,
     rebaselines: u64,
     gaps: Gaps,
-    /// The stamp of the pose resumed from, until the wheel state it was integrated through
-    /// (or a later one) arrives, seconds.
+    /// The stamp of the pose resumed from, until a wheel state after it arrives, seconds.
     resume_at_s: Option<f64>,
+    /// Whether the pose resumed from carried its wheel state (then it is the baseline).
+    resume_marked: bool,
     /// Why the newest re-baseline happened (for the log: a user needs to know which guard).
     last_rebaseline: Option<Rebaseline>,
 }
@@ -69,7 +74,8 @@ const SAME_STAMP_S: f64 = 1e-6;
 /// Why the estimator re-baselined (see the module docs): which guard, with its numbers.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Rebaseline {
-    /// The wheel state of the pose resumed from is gone; the first there is came this much later.
+    /// The pose resumed from did not carry its wheel state, and that one is gone; the first
+    /// there is came this much later.
     ResumedStateGone { after_s: f64 },
     /// A sequence number that did not grow.
     SenderRestarted { seq: u64, previous: u64 },
@@ -86,7 +92,7 @@ impl std::fmt::Display for Rebaseline {
         match *self {
             Rebaseline::ResumedStateGone { after_s } => write!(
                 f,
-                "the wheel state of the pose resumed from is gone; the first one there is came \
+                "the pose resumed from had no wheel state, and its own is gone; the first one there is came \
                  {after_s:.3} s later"
             ),
             Rebaseline::SenderRestarted { seq, previous } => {
@@ -140,18 +146,39 @@ impl Estimator {
             rebaselines: 0,
             gaps: Gaps::default(),
             resume_at_s: None,
+            resume_marked: false,
             last_rebaseline: None,
         }
     }
 
     /// Resumes from `last`, a pose a previous estimator published stamped `stamp_s` (the
-    /// stamp of the wheel state it was integrated through): same pose, same gap counts, and
-    /// the wheel states up to that stamp are not integrated again.
+    /// stamp of the wheel state it was integrated through): same pose, same gap counts, its
+    /// wheel state (when the pose carries it) as the baseline, and the wheel states up to that
+    /// stamp not integrated again.
     pub fn resume_from(mut self, last: &PoseEstimate, stamp_s: f64) -> Self {
         self.pose = last.pose;
         self.gaps.restore(last.gaps, last.last_gap_s);
         self.resume_at_s = stamp_s.is_finite().then_some(stamp_s);
+        self.resume_marked = false;
+        if let (Some(mark), Some(t0)) = (last.through, self.resume_at_s) {
+            self.seq = Some(mark.seq);
+            self.stamp_s = Some(t0);
+            self.omega = mark.omega;
+            self.angle_rad = mark.angle_rad;
+            self.body = self.geometry.forward(mark.omega);
+            self.resume_marked = true;
+        }
         self
+    }
+
+    /// Whether a wheel state stamped `stamp_s` is already in the pose resumed from (the cache's
+    /// history replayed): [`Estimator::on_wheels`] skips it, and a shell publishes nothing.
+    pub fn in_pose(&self, stamp_s: f64) -> bool {
+        self.resume_at_s.is_some_and(|t0| {
+            stamp_s.is_finite()
+                && (stamp_s < t0 - SAME_STAMP_S
+                    || (self.resume_marked && stamp_s <= t0 + SAME_STAMP_S))
+        })
     }
 
     /// Sets the longest interval between samples that is not a gap, seconds.
@@ -186,20 +213,20 @@ impl Estimator {
     /// omegas. Non-finite omegas or angles (never on the wire: the codec refuses them) are held
     /// as zero and counted.
     pub fn on_wheels(&mut self, wheels: &WheelState, stamp_s: f64) -> PoseEstimate {
-        if let Some(t0) = self.resume_at_s {
-            if stamp_s.is_finite() && stamp_s < t0 - SAME_STAMP_S {
-                // Already in the pose resumed from (the cache's history replayed).
-                return self.estimate();
-            }
-            self.resume_at_s = None;
-            if stamp_s.is_finite() && stamp_s > t0 + SAME_STAMP_S {
-                // The wheel state the pose was integrated through is gone: what the wheels
-                // did from then to this one is unknown (its angles are not in the pose), so
-                // this is a re-baseline as well as a gap, and the log says so.
-                self.gaps.on_unfilled(stamp_s - t0);
-                self.rebaselines += 1;
-                self.last_rebaseline = Some(Rebaseline::ResumedStateGone { after_s: stamp_s - t0 });
-            }
+        if self.in_pose(stamp_s) {
+            return self.estimate();
+        }
+        if let Some(t0) = self.resume_at_s.take()
+            && !self.resume_marked
+            && stamp_s.is_finite()
+            && stamp_s > t0 + SAME_STAMP_S
+        {
+            // A pose without its wheel state, and the one it was integrated through is gone:
+            // what the wheels did from then to this one is unknown, so this is a re-baseline
+            // as well as a gap, and the log says so.
+            self.gaps.on_unfilled(stamp_s - t0);
+            self.rebaselines += 1;
+            self.last_rebaseline = Some(Rebaseline::ResumedStateGone { after_s: stamp_s - t0 });
         }
         let previous = self.seq;
         let restarted = previous.is_some_and(|seq| wheels.header.seq <= seq);
@@ -212,7 +239,9 @@ impl Estimator {
                 let step = previous.map_or(1, |seq| wheels.header.seq - seq);
                 let moved = turned.iter().any(|a| a.abs() > MOVED_RAD);
                 self.gaps.on_interval(stamp_s - t, step, moved);
-                self.pose = self.moved(turned, wheels.omega, stamp_s - t);
+                if moved {
+                    self.pose = self.moved(turned, wheels.omega, stamp_s - t);
+                }
             }
             None => {}
             Some(t) => {
@@ -330,6 +359,11 @@ impl Estimator {
             twist: frames::body_to_world(self.pose.theta, self.body),
             gaps: self.gaps.count(),
             last_gap_s: self.gaps.last_s(),
+            through: self.seq.map(|seq| WheelMark {
+                seq,
+                omega: self.omega,
+                angle_rad: self.angle_rad,
+            }),
         }
     }
 

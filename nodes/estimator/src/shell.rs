@@ -54,9 +54,13 @@ pub async fn run(node: &Node, estimator: Estimator, start: Start) -> Result<()> 
             match node.last_cached::<PoseEstimate>(deadline).await? {
                 Some(last) => {
                     let (p, stamp_ns) = (last.msg.pose, last.msg.header.stamp_ns);
+                    let through = last.msg.through.map_or_else(
+                        || "no wheel state: the first one after it is the baseline".to_owned(),
+                        |m| format!("through wheel state {}", m.seq),
+                    );
                     info!(
                         gaps = last.msg.gaps,
-                        "resuming from {} published at {:.3} s (the wheel states' clock)",
+                        "resuming from {} published at {:.3} s (the wheel states' clock), {through}",
                         show(p),
                         seconds(stamp_ns)
                     );
@@ -100,11 +104,11 @@ pub async fn run(node: &Node, estimator: Estimator, start: Start) -> Result<()> 
         // Intervals come from the sender's own stamps: one clock, so they are exact, and the
         // difference between two machines' clocks never enters.
         let stamp_ns = sample.msg.header.stamp_ns;
-        let pose = estimator.on_wheels(&sample.msg, seconds(stamp_ns));
-        if estimator.stamp_s().is_none() {
-            // History from before the pose resumed from: already in it.
+        if estimator.in_pose(seconds(stamp_ns)) {
+            // History up to the pose resumed from: already in it.
             continue;
         }
+        let pose = estimator.on_wheels(&sample.msg, seconds(stamp_ns));
         let gap = estimator.gaps().count() != gaps;
         let rebaselined = estimator.rebaselines() != rebaselines;
         (gaps, rebaselines) = (estimator.gaps().count(), estimator.rebaselines());

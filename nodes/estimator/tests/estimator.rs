@@ -4,7 +4,7 @@ use std::f64::consts::{FRAC_PI_2, PI};
 
 use omni_estimator::Estimator;
 use omni_mecanum::{Geometry, wrap_angle};
-use omni_protocol::{Header, Pose2, Twist2, WheelState};
+use omni_protocol::{Header, Pose2, PoseEstimate, Twist2, WheelState};
 
 const G: Geometry = Geometry::SEED;
 
@@ -263,22 +263,56 @@ fn resuming_skips_what_the_pose_holds_and_integrates_the_rest() {
     last.last_gap_s = 0.5;
     // The new one replays the cache's history (samples 20..100).
     let mut resumed = Estimator::new(G, Pose2::default()).resume_from(&last, history[60].1);
-    for (s, t) in &history[20..60] {
+    for (s, t) in &history[20..=60] {
+        assert!(resumed.in_pose(*t), "up to the pose: skipped");
         resumed.on_wheels(s, *t);
-        assert_eq!(resumed.stamp_s(), None, "older than the pose: skipped");
     }
-    for (s, t) in &history[60..] {
+    for (s, t) in &history[61..] {
+        assert!(!resumed.in_pose(*t));
         resumed.on_wheels(s, *t);
     }
     let (a, b) = (resumed.estimate(), first.estimate());
     assert!(close(a.pose, b.pose, 1e-9), "{a:?} vs {b:?}");
     assert_eq!((a.gaps, a.last_gap_s), (2, 0.5), "counts carried on, no new gap");
+    assert_eq!(resumed.rebaselines(), 0);
 
-    // The sample the pose was integrated through is gone from the cache: a gap up to the
-    // first one there is, from the pose resumed.
+    // The wheel states after the pose are gone from the cache (the estimator was down longer
+    // than it holds): the pose's own mark bridges to the first one there is. One gap, counted,
+    // and nothing lost: the angles say what the wheels turned.
     let mut late = Estimator::new(G, Pose2::default()).resume_from(&last, history[60].1);
-    late.on_wheels(&history[70].0, history[70].1);
-    let p = late.on_wheels(&history[71].0, history[71].1);
-    assert_eq!((p.gaps, late.rebaselines()), (3, 1), "lost, and said so");
+    let p = late.on_wheels(&history[70].0, history[70].1);
+    assert_eq!((p.gaps, late.rebaselines()), (3, 0), "bridged, and said so");
     assert!((p.last_gap_s - 0.2).abs() < 1e-9, "{}", p.last_gap_s);
+    for (s, t) in &history[71..] {
+        late.on_wheels(s, *t);
+    }
+    let (a, b) = (late.estimate(), first.estimate());
+    assert!(close(a.pose, b.pose, 1e-9), "{a:?} vs {b:?}");
+
+    // A pose without its wheel state (not an estimator's): the first wheel state after it is
+    // the baseline, and what the wheels did in between is lost, counted and said.
+    let bare = PoseEstimate { through: None, ..last };
+    let mut blind = Estimator::new(G, Pose2::default()).resume_from(&bare, history[60].1);
+    blind.on_wheels(&history[70].0, history[70].1);
+    let p = blind.on_wheels(&history[71].0, history[71].1);
+    assert_eq!((p.gaps, blind.rebaselines()), (3, 1), "lost, and said so");
+    assert!((p.last_gap_s - 0.2).abs() < 1e-9, "{}", p.last_gap_s);
+}
+
+#[test]
+fn a_resume_across_a_sender_restart_rebaselines() {
+    let fwd = Twist2::new(0.2, 0.0, 0.0);
+    let mut w = Wheels::default();
+    let mut died = Estimator::new(G, Pose2::default());
+    for i in 0..10 {
+        let t = 0.02 * f64::from(i);
+        died.on_wheels(&w.sample(fwd, t), t);
+    }
+    let last = died.estimate();
+    // The bridge restarted too: its sequence numbers and angles start again.
+    let mut reborn = Wheels::default();
+    let mut e = Estimator::new(G, Pose2::default()).resume_from(&last, 0.18);
+    let p = e.on_wheels(&reborn.sample(fwd, 5.0), 5.0);
+    assert_eq!(e.rebaselines(), 1, "{:?}", e.last_rebaseline());
+    assert_eq!(p.pose, last.pose, "no jump");
 }

@@ -121,6 +121,11 @@ impl Lockstep {
         &self.tracker
     }
 
+    /// The estimator, as the ticks left it (its gap and re-baseline counts).
+    pub fn estimator(&self) -> &Estimator {
+        &self.estimator
+    }
+
     /// Ticks run so far.
     pub fn ticks(&self) -> u64 {
         self.tick
@@ -152,7 +157,11 @@ impl Lockstep {
         if self.sim.on_twist(omni_controller::SOURCE, out.twist, t).is_err() {
             self.refused += 1;
         }
-        let step = self.sim.step(t, self.dt_s);
+        let mut step = self.sim.step(t, self.dt_s);
+        // Numbered as a publisher numbers them, so the estimator sees one sender (a repeated
+        // number is a restart to it). The state is at `t`, where `advance_to` has already
+        // brought the estimate: it only sets the omegas held from here.
+        step.wheels.header.seq = self.tick;
         self.estimator.on_wheels(&step.wheels, t);
         let row = StepRow {
             t_s: t,

@@ -364,5 +364,13 @@ fn a_tick_allocates_nothing() {
         COUNTING.with(|c| c.set(false));
         assert!(ticks > 5000);
         assert_eq!(ALLOCATIONS.with(|n| n.get()), 0, "{plant}: allocations in {ticks} ticks");
+        // One sender, every interval accounted: nothing re-baselined, no gap.
+        let e = sim.estimator();
+        assert_eq!(
+            (e.rebaselines(), e.gaps().count()),
+            (0, 0),
+            "{plant}: {:?}",
+            e.last_rebaseline()
+        );
     }
 }

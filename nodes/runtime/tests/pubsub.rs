@@ -24,6 +24,7 @@ fn pose(x: f64) -> PoseEstimate {
         twist: Twist2::ZERO,
         gaps: 0,
         last_gap_s: 0.0,
+        through: None,
     }
 }
 
@@ -100,6 +101,7 @@ async fn typed_pubsub_drops_garbage_and_keeps_only_the_newest_command() {
             twist: Twist2::ZERO,
             gaps: 0,
             last_gap_s: 0.0,
+            through: None,
         }),
     )
     .encoding(PoseEstimate::ENCODING)
@@ -205,6 +207,7 @@ async fn decoding_subscriptions_hand_over_bad_samples_and_raw_ones_see_every_key
         twist: Twist2::ZERO,
         gaps: 0,
         last_gap_s: 0.0,
+        through: None,
     };
     let sent = poses.put(pose).await.unwrap();
     assert_eq!(sent.header.seq, 0, "the publisher stamps the header");

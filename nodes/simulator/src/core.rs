@@ -99,6 +99,7 @@ impl SimulatorCore {
                 twist: self.plant.world_twist(),
                 gaps: 0,
                 last_gap_s: 0.0,
+                through: None,
             },
         }
     }
@@ -120,6 +121,7 @@ impl SimulatorCore {
                 twist: self.plant.world_twist(),
                 gaps: 0,
                 last_gap_s: 0.0,
+                through: None,
             },
         }
     }

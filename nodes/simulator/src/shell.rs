@@ -60,6 +60,12 @@ pub async fn run(node: &Node, core: SimulatorCore, rate_hz: f64, idle_rate_hz: f
             () = woken.notified(), if idle => woke_early = true,
         }
         let now_s = clock.now_s();
+        // The wheel state and the truth are stamped with this instant, the one the plant is
+        // advanced to, not with when they are sent: a stall before the send (a loaded machine,
+        // a contended lock) must not shorten the stamp interval the angles are integrated
+        // over. Under load that made an estimator take a step of 0.2 s of motion for an
+        // impossible burst and re-baseline, losing it.
+        let stamp_ns = clock.stamp_ns();
         let (step, status, parked) = {
             let mut core = lock(&core);
             if woke_early
@@ -82,8 +88,8 @@ pub async fn run(node: &Node, core: SimulatorCore, rate_hz: f64, idle_rate_hz: f
                 step.wheels.duty == [0; 4] && core.plant().omega().iter().all(|w| w.abs() < 1e-9);
             (step, status, parked)
         };
-        wheels.put(step.wheels).await?;
-        truth.put(step.truth).await?;
+        wheels.put_stamped(step.wheels, stamp_ns).await?;
+        truth.put_stamped(step.truth, stamp_ns).await?;
         if let Some(status) = status {
             statuses.put(status).await?;
         }
