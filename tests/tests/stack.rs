@@ -239,10 +239,18 @@ async fn an_undecodable_twist_is_refused_as_on_the_bridge_and_nothing_moves() {
         last_gap_s: 0.0,
         through: None,
     });
+    // Blocking, not the twist key's Drop: the test counts all 60 refusals, so none may be
+    // dropped on the way on a loaded machine.
+    let block = zenoh::qos::CongestionControl::Block;
     for _ in 0..20 {
-        node.session().put(&key, vec![0xff; 7]).encoding(TwistCmd::ENCODING).await.unwrap();
-        node.session().put(&key, nan.clone()).encoding(TwistCmd::ENCODING).await.unwrap();
-        node.session().put(&key, pose.clone()).encoding(PoseEstimate::ENCODING).await.unwrap();
+        for (bytes, encoding) in [
+            (vec![0xff; 7], TwistCmd::ENCODING),
+            (nan.clone(), TwistCmd::ENCODING),
+            (pose.clone(), PoseEstimate::ENCODING),
+        ] {
+            let put = node.session().put(&key, bytes).encoding(encoding);
+            put.congestion_control(block).await.unwrap();
+        }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     let sim = stack.proc("simulator").unwrap();

@@ -233,20 +233,26 @@ impl Zenoh {
         last.expect("checked")
     }
 
-    /// Puts raw bytes with an encoding on `omni/<robot>/<topic>`.
+    /// Puts raw bytes with an encoding on `omni/<robot>/<topic>`, blocking rather than
+    /// dropping: the test's one sample must arrive (a plain `put` is congestion control Drop,
+    /// which on a loaded machine dropped the garbage e-stop this sends before the bridge saw it).
     pub fn put_raw(&self, topic: &str, bytes: Vec<u8>, encoding: &str) {
         let key = format!("omni/{}/{topic}", self.node().robot());
-        self.rt.block_on(async {
-            self.node().session().put(key, bytes).encoding(encoding).await.unwrap();
-        });
+        self.put_blocking(key, bytes, encoding);
     }
 
-    /// Puts raw bytes with an encoding on the robot's `cmd/twist/teleop`.
+    /// Puts raw bytes with an encoding on the robot's `cmd/twist/teleop` (blocking, as
+    /// [`Zenoh::put_raw`]: what is under test is the bridge's answer, not the path's drops).
     pub fn put_raw_twist(&self, bytes: Vec<u8>, encoding: &'static str) {
         let teleop = omni_protocol::SourceName::new("teleop").unwrap();
         let key = self.node().robot().source_key(TwistCmd::TOPIC, &teleop).to_string();
+        self.put_blocking(key, bytes, encoding);
+    }
+
+    fn put_blocking(&self, key: String, bytes: Vec<u8>, encoding: &str) {
         self.rt.block_on(async {
-            self.node().session().put(key, bytes).encoding(encoding).await.unwrap();
+            let put = self.node().session().put(key, bytes).encoding(encoding);
+            put.congestion_control(zenoh::qos::CongestionControl::Block).await.unwrap();
         });
     }
 }
