@@ -42,6 +42,10 @@ impl<T: Message> Sender<T> {
     async fn put(&mut self, msg: T) -> T {
         self.0.put(msg).await.expect("put")
     }
+
+    async fn put_stamped(&mut self, msg: T, stamp_ns: u64) -> T {
+        self.0.put_stamped(msg, stamp_ns).await.expect("put")
+    }
 }
 
 fn tmp_dir(name: &str) -> PathBuf {
@@ -645,21 +649,20 @@ fn replay_into_a_fresh_estimator_reproduces_the_poses() {
         let mut wheel_pub = Sender::<WheelState>::new(&node, Topic::StateWheels).await;
         // 100 Hz, a robot's pace.
         let mut tick = tokio::time::interval(Duration::from_millis(10));
-        // The wheels' angles, as a bridge keeps them: each omega held for 10 ms.
+        // The wheels' angles, as a bridge keeps them: each omega held for 10 ms, and each
+        // state stamped with its own instant (a loaded machine bunches the ticks; stamped at
+        // the send, 10 ms of turning would come 0.1 ms apart, which the estimator rightly
+        // refuses as no wheel's motion).
         let mut angle_rad = [0.0f64; 4];
+        let start_ns = omni_runtime::clock::wall_ns();
         for i in 0..n {
             tick.tick().await;
             let t = i as f64 * 0.05;
             let (v, w) = (6.0 + 3.0 * t.sin(), 3.0 * (0.5 * t).cos());
             let omega = [v - w, v + w, v - w * 0.5, v + w * 0.5];
-            wheel_pub
-                .put(WheelState {
-                    header: Header::default(),
-                    omega,
-                    duty: [20, 21, 22, 23],
-                    angle_rad,
-                })
-                .await;
+            let state =
+                WheelState { header: Header::default(), omega, duty: [20, 21, 22, 23], angle_rad };
+            wheel_pub.put_stamped(state, start_ns + i * 10_000_000).await;
             for (a, w) in angle_rad.iter_mut().zip(omega) {
                 *a += w * 0.01;
             }
@@ -732,6 +735,10 @@ fn replay_into_a_fresh_estimator_reproduces_the_poses() {
     // It moved: the comparison is not of two streams of zeros.
     let last = recorded.values().last().unwrap().pose;
     assert!(last.x.hypot(last.y) > 0.2 && last.theta.abs() > 0.05, "{last:?}");
+    // And every interval was integrated, by both: no re-baseline, no gap.
+    for log in [stack.proc("estimator").unwrap().log(), _estimator.log()] {
+        assert!(!log.contains("re-baselined") && !log.contains("a gap"), "{log}");
+    }
 }
 
 /// Waits until `node` of robot `robot` is alive on `stack`'s router.
