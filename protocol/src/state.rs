@@ -54,6 +54,9 @@ pub struct PoseEstimate {
     pub gaps: u64,
     /// The length of the newest such gap, seconds (0 before the first).
     pub last_gap_s: f64,
+    /// The pose's covariance, the upper triangle of the 3x3 in the order xx, xy, xtheta, yy,
+    /// ytheta, thetatheta (m^2, m*rad, rad^2). All zeros for ground truth.
+    pub covariance: [f64; 6],
     /// The wheel state this pose was integrated through (`None` for ground truth): a
     /// restarted estimator carries on from it, whatever wheel state comes next.
     pub through: Option<WheelMark>,
@@ -82,15 +85,26 @@ impl WheelMark {
 }
 
 impl PoseEstimate {
-    /// A pose and a twist, no gaps, a header for the publisher to fill in.
+    /// A pose and a twist, no gaps, no covariance, a header for the publisher to fill in.
     pub fn new(pose: Pose2, twist: Twist2) -> Self {
-        Self { header: Header::default(), pose, twist, gaps: 0, last_gap_s: 0.0, through: None }
+        Self {
+            header: Header::default(),
+            pose,
+            twist,
+            gaps: 0,
+            last_gap_s: 0.0,
+            covariance: [0.0; 6],
+            through: None,
+        }
     }
 
     pub(crate) fn check(&self) -> Result<(), InvalidValue> {
         self.pose.check("PoseEstimate.pose")?;
         self.twist.check("PoseEstimate.twist")?;
         finite("PoseEstimate", "last_gap_s", self.last_gap_s)?;
+        for c in self.covariance {
+            finite("PoseEstimate", "covariance", c)?;
+        }
         if let Some(mark) = &self.through {
             for w in mark.omega {
                 finite("PoseEstimate", "through.omega", w)?;

@@ -91,11 +91,12 @@ proptest! {
     #[test]
     fn pose_estimate_round_trips(h in header(), p in pose(), t in twist(), gaps in any::<u64>(),
                                  last_gap_s in 0.0f64..1e6,
+                                 covariance in prop::array::uniform6(finite()),
                                  through in prop::option::of((any::<u64>(),
                                      prop::array::uniform4(finite()),
                                      prop::array::uniform4(finite())))) {
         let through = through.map(|(seq, omega, angle_rad)| WheelMark { seq, omega, angle_rad });
-        round_trip(PoseEstimate { header: h, pose: p, twist: t, gaps, last_gap_s, through });
+        round_trip(PoseEstimate { header: h, pose: p, twist: t, gaps, last_gap_s, covariance, through });
     }
 }
 
@@ -110,6 +111,7 @@ fn pose_estimate() -> PoseEstimate {
         twist: Twist2::new(0.125, 0.0, -0.5),
         gaps: 3,
         last_gap_s: 2.5,
+        covariance: [0.25, -0.125, 0.0, 0.5, 0.0, 0.0625],
         through: Some(WheelMark {
             seq: 9,
             omega: [1.0, -1.0, 0.0, 2.0],
@@ -188,6 +190,7 @@ fn every_decode_error_kind() {
         twist: Twist2::ZERO,
         gaps: 0,
         last_gap_s: 0.0,
+        covariance: [0.0; 6],
         through: Some(WheelMark { seq: 1, omega: [0.0; 4], angle_rad: [0.0, f64::NAN, 0.0, 0.0] }),
     };
     assert!(matches!(decode::<PoseEstimate>(&encode(&p)), Err(DecodeError::Invalid { .. })));
@@ -276,10 +279,10 @@ fn wire_md_pose_estimate_dump_is_exact() {
 
 #[test]
 fn older_pose_estimates_name_both_versions() {
-    // What version-2 and version-1 estimators sent: no `through` (its `None` tag is the last
-    // byte), and no gap fields either.
+    // What version-2 and version-1 estimators sent: no covariance and no `through` (the six
+    // f64 and the `None` tag are the last 49 bytes), and no gap fields either.
     let p = PoseEstimate { through: None, ..pose_estimate() };
-    for (version, cut) in [(2u8, 1), (1, 1 + 9)] {
+    for (version, cut) in [(2u8, 48 + 1), (1, 48 + 1 + 9)] {
         let mut old = encode(&p);
         old.truncate(old.len() - cut);
         old[0] = version;
@@ -299,6 +302,10 @@ fn older_pose_estimates_name_both_versions() {
     p.last_gap_s = f64::NAN;
     let err = decode::<PoseEstimate>(&encode(&p)).unwrap_err();
     assert!(err.to_string().contains("last_gap_s"), "{err}");
+    let mut p = pose_estimate();
+    p.covariance[4] = f64::NAN;
+    let err = decode::<PoseEstimate>(&encode(&p)).unwrap_err();
+    assert!(err.to_string().contains("covariance"), "{err}");
     let mut p = pose_estimate();
     p.through.as_mut().unwrap().omega[2] = f64::INFINITY;
     let err = decode::<PoseEstimate>(&encode(&p)).unwrap_err();

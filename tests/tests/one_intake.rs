@@ -34,6 +34,7 @@ fn table() -> Vec<Row> {
         twist: Twist2::ZERO,
         gaps: 0,
         last_gap_s: 0.0,
+        covariance: [0.0; 6],
         through: None,
     });
     let estop = encode(&EStop::new(Header::default(), "table"));

@@ -79,6 +79,7 @@ fn pose(i: u64) -> PoseEstimate {
         twist: Twist2::new(0.1, 0.0, 1.0 / 3.0),
         gaps: 0,
         last_gap_s: 0.0,
+        covariance: [0.0; 6],
         through: None,
     }
 }

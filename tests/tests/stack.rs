@@ -237,6 +237,7 @@ async fn an_undecodable_twist_is_refused_as_on_the_bridge_and_nothing_moves() {
         twist: Twist2::ZERO,
         gaps: 0,
         last_gap_s: 0.0,
+        covariance: [0.0; 6],
         through: None,
     });
     for _ in 0..20 {

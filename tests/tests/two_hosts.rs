@@ -928,6 +928,7 @@ async fn probe_put_poses(job: &serde_json::Value) {
             twist: Twist2::ZERO,
             gaps: 0,
             last_gap_s: 0.0,
+            covariance: [0.0; 6],
             through: None,
         };
         let bytes = omni_protocol::encode(&pose);
@@ -981,6 +982,7 @@ async fn probe_latency(job: &serde_json::Value) {
             twist: Twist2::ZERO,
             gaps: 0,
             last_gap_s: 0.0,
+            covariance: [0.0; 6],
             through: None,
         };
         let t = mono_ns();

@@ -15,6 +15,7 @@ fn pose(seq: u64) -> PoseEstimate {
         twist: Twist2::new(1e-9, 0.3, -0.0),
         gaps: 0,
         last_gap_s: 0.0,
+        covariance: [0.0; 6],
         through: None,
     }
 }
@@ -105,6 +106,7 @@ fn json_round_trip_is_exact_for_any_float() {
             twist: Twist2::new(next() % 1.0, 0.1 * 3.0, 3.2800000000000002),
             gaps: 0,
             last_gap_s: 0.0,
+            covariance: [0.0; 6],
             through: None,
         };
         let json = serde_json::to_vec(&p).unwrap();

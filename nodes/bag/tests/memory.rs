@@ -55,6 +55,7 @@ fn write_recording(path: &Path, bytes: u64, clock: impl Fn(u64) -> u64) -> u64 {
             twist: Twist2::new(0.1, 0.0, 0.0),
             gaps: 0,
             last_gap_s: 0.0,
+            covariance: [0.0; 6],
             through: None,
         };
         let payload = omni_protocol::encode(&p);

@@ -5,6 +5,7 @@ use std::path::Path;
 
 use omni_controller::{Controller, ControllerOutput, ControllerParams};
 use omni_mecanum::config::{load, parse};
+use omni_mecanum::wrap_angle;
 use omni_protocol::{
     BridgeStatus, Goal, GoalState, Header, Hold, LinkStatus, Pose2, PoseEstimate, Tolerance, Twist2,
 };
@@ -33,6 +34,7 @@ fn pose(x: f64, y: f64, theta: f64) -> PoseEstimate {
         twist: Twist2::ZERO,
         gaps: 0,
         last_gap_s: 0.0,
+        covariance: [0.0; 6],
         through: None,
     }
 }
@@ -347,4 +349,56 @@ fn acceleration_is_limited_in_the_world_frame() {
         theta += 0.005;
     }
     assert!((previous.vx.hypot(previous.vy) - p.limits.v_max_m_s).abs() < 1e-9, "at top speed");
+}
+
+#[test]
+fn a_pose_jump_mid_drive_stays_within_the_acceleration_limits() {
+    // An EKF correction: mid-drive the estimate jumps 5 cm and 3 deg (in the worst directions:
+    // across the path toward the goal's side, and with the turn) while the robot itself does
+    // not. The limits are on the world-frame velocity, whatever the pose says: they hold by
+    // construction. The body twist the wheels get also turns with the estimate's heading, by
+    // at most |v| * (|w| dt + the jump).
+    let p = params("default.toml");
+    let a = p.accel.unwrap();
+    let dt = p.dt_s;
+    for (jx, jy, jtheta) in [(0.0, 0.05, 3f64.to_radians()), (0.03, -0.04, -3f64.to_radians())] {
+        let mut c = Controller::new(p);
+        c.on_goal(&goal(1, 1.2, 0.3, 0.8, SEED_TOL));
+        let mut truth = Pose2::default();
+        let mut offset = Pose2::default();
+        let (mut prev_world, mut prev_body, mut prev_theta) = (Twist2::ZERO, Twist2::ZERO, 0.0);
+        let mut jumped = false;
+        for k in 0..200 {
+            let t = k as f64 * dt;
+            if k == 25 {
+                offset = Pose2::new(jx, jy, jtheta);
+            }
+            let seen =
+                Pose2::new(truth.x + offset.x, truth.y + offset.y, truth.theta + offset.theta);
+            c.on_pose(&pose(seen.x, seen.y, seen.theta), t);
+            let out = c.step(t);
+            let world = omni_mecanum::frames::body_to_world(seen.theta, out.twist);
+            let dv = (world.vx - prev_world.vx).hypot(world.vy - prev_world.vy);
+            let dw = (world.wz - prev_world.wz).abs();
+            // The deadband may zero a component below 2 mm/s on top of the limit.
+            let db = p.deadband.map_or(0.0, |d| d.linear_m_s.hypot(d.linear_m_s));
+            assert!(dv <= a.linear_m_s2 * dt + db + 1e-12, "tick {k}: {dv} m/s in one step");
+            assert!(dw <= a.angular_rad_s2 * dt + 1e-12, "tick {k}: {dw} rad/s in one step");
+            let body_dv = (out.twist.vx - prev_body.vx).hypot(out.twist.vy - prev_body.vy);
+            let turned = wrap_angle(seen.theta - prev_theta).abs();
+            let speed = prev_world.vx.hypot(prev_world.vy);
+            assert!(body_dv <= a.linear_m_s2 * dt + db + speed * turned + 1e-12, "tick {k}");
+            // Here (the jump at cruise speed, the world velocity not changing much) that
+            // stays within one step's limit too: 3.6 cm/s of the 5 at the jump.
+            assert!(body_dv <= a.linear_m_s2 * dt + db + 1e-12, "tick {k}: body {body_dv} m/s");
+            if k == 25 {
+                jumped = speed > 0.2;
+            }
+            (prev_world, prev_body, prev_theta) = (world, out.twist, seen.theta);
+            // The robot does what it is told (the ideal plant), in its true frame.
+            truth = omni_mecanum::integrate_body_twist(truth, out.twist, dt);
+        }
+        assert!(jumped, "the jump came mid-drive, at speed");
+        assert_eq!(c.step(200.0 * dt).status.state, GoalState::Reached, "and the goal is reached");
+    }
 }

@@ -1,4 +1,5 @@
-//! `omni-estimator`: dead reckoning from the wheels.
+//! `omni-estimator`: an EKF that fuses dead reckoning from the wheels with detections of
+//! landmarks of known pose.
 //!
 //! The core is [`Estimator`]: a pure struct (no I/O, no clock). Each `state/wheels` sample carries
 //! each wheel's cumulative angle (the integral of every duty the bridge wrote, however many came
@@ -31,20 +32,39 @@
 //! an ordinary interval, a gap if samples between are gone, bridged by the angles either way.
 //! A pose without a mark (not an estimator's) makes the first wheel state the baseline, and if
 //! that one is later than the pose, the motion in between is lost, counted and said.
+//!
+//! The pose is the mean of an EKF ([`fusion`], its laws in [`ekf`], its numbers
+//! [`EkfConfig`]): each piece of motion integrated above is its prediction (the same call, so
+//! without detections the pose is dead reckoning to the bit), with process noise proportional
+//! to what was travelled, scaled up by [`EkfConfig::gap_noise_scale`] over a gap and grown by
+//! what the robot could have done over motion lost outright. [`Estimator::on_landmarks`] fuses
+//! detections of the map's landmarks ([`Estimator::with_landmarks`]) at the state they were
+//! captured at, however late (within the history kept). The pose carries the covariance.
 
+pub mod config;
+pub mod ekf;
+pub mod fusion;
 pub mod gaps;
+mod localize;
+mod rebaseline;
+mod ring;
 pub mod shell;
 
-use omni_mecanum::{Geometry, frames, integrate_body_twist};
+use omni_mecanum::{Geometry, frames};
 use omni_protocol::{Header, Pose2, PoseEstimate, Twist2, WheelMark, WheelState};
 
+pub use config::EkfConfig;
+pub use ekf::{Belief, Measurement, Motion, Verdict};
+pub use fusion::{Fusion, LandmarkCounts};
 pub use gaps::Gaps;
+pub use rebaseline::Rebaseline;
 
 /// The dead-reckoning core.
 #[derive(Debug, Clone)]
 pub struct Estimator {
     geometry: Geometry,
-    pose: Pose2,
+    /// The EKF: its mean is the pose (dead reckoning to the bit without detections).
+    fusion: Fusion,
     /// Body twist of the newest sample's omegas: what the robot does from `stamp_s` on.
     body: Twist2,
     /// The newest sample's omegas, rad/s.
@@ -70,44 +90,6 @@ const MOVED_RAD: f64 = 1e-9;
 
 /// Stamps this close are the same wheel state (they are copied, as nanoseconds), seconds.
 const SAME_STAMP_S: f64 = 1e-6;
-
-/// Why the estimator re-baselined (see the module docs): which guard, with its numbers.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Rebaseline {
-    /// The pose resumed from did not carry its wheel state, and that one is gone; the first
-    /// there is came this much later.
-    ResumedStateGone { after_s: f64 },
-    /// A sequence number that did not grow.
-    SenderRestarted { seq: u64, previous: u64 },
-    /// Omegas or angles that are not finite.
-    NonFinite,
-    /// A stamp interval that is negative or not finite, seconds.
-    Stamp { dt_s: f64 },
-    /// A wheel turned more than any wheel can in the interval.
-    Implausible { turned_rad: f64, dt_s: f64 },
-}
-
-impl std::fmt::Display for Rebaseline {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match *self {
-            Rebaseline::ResumedStateGone { after_s } => write!(
-                f,
-                "the pose resumed from had no wheel state, and its own is gone; the first one there is came \
-                 {after_s:.3} s later"
-            ),
-            Rebaseline::SenderRestarted { seq, previous } => {
-                write!(f, "sequence number {seq} after {previous} (the sender restarted)")
-            }
-            Rebaseline::NonFinite => write!(f, "non-finite omegas or angles"),
-            Rebaseline::Stamp { dt_s } => write!(f, "stamp interval {dt_s:.3} s"),
-            Rebaseline::Implausible { turned_rad, dt_s } => write!(
-                f,
-                "a wheel turned {turned_rad:.2} rad in {dt_s:.4} s (a restart the sequence \
-                 numbers missed)"
-            ),
-        }
-    }
-}
 
 /// No wheel of this robot turns faster (about 14 rad/s at full duty): an interval whose angles
 /// say otherwise is not one sender's (it restarted, its angles from zero), rad/s.
@@ -136,7 +118,7 @@ impl Estimator {
     pub fn new(geometry: Geometry, initial: Pose2) -> Self {
         Self {
             geometry,
-            pose: initial,
+            fusion: Fusion::new(EkfConfig::default(), initial),
             body: Twist2::ZERO,
             omega: [0.0; 4],
             angle_rad: [0.0; 4],
@@ -156,7 +138,8 @@ impl Estimator {
     /// wheel state (when the pose carries it) as the baseline, and the wheel states up to that
     /// stamp not integrated again.
     pub fn resume_from(mut self, last: &PoseEstimate, stamp_s: f64) -> Self {
-        self.pose = last.pose;
+        let at = stamp_s.is_finite().then_some(stamp_s);
+        self.fusion.reset(last.pose, Belief::cov_from_upper(last.covariance), at);
         self.gaps.restore(last.gaps, last.last_gap_s);
         self.resume_at_s = stamp_s.is_finite().then_some(stamp_s);
         self.resume_marked = false;
@@ -225,6 +208,7 @@ impl Estimator {
             // what the wheels did from then to this one is unknown, so this is a re-baseline
             // as well as a gap, and the log says so.
             self.gaps.on_unfilled(stamp_s - t0);
+            self.fusion.lost(t0, stamp_s);
             self.rebaselines += 1;
             self.last_rebaseline = Some(Rebaseline::ResumedStateGone { after_s: stamp_s - t0 });
         }
@@ -238,9 +222,10 @@ impl Estimator {
             Some(t) if !restarted && finite && bridgeable(stamp_s - t, &turned) => {
                 let step = previous.map_or(1, |seq| wheels.header.seq - seq);
                 let moved = turned.iter().any(|a| a.abs() > MOVED_RAD);
-                self.gaps.on_interval(stamp_s - t, step, moved);
+                let gap = self.gaps.on_interval(stamp_s - t, step, moved);
                 if moved {
-                    self.pose = self.moved(turned, wheels.omega, stamp_s - t);
+                    let scale = if gap { self.fusion.config().gap_noise_scale } else { 1.0 };
+                    self.moved(t, stamp_s, turned, wheels.omega, scale);
                 }
             }
             None => {}
@@ -283,12 +268,21 @@ impl Estimator {
         self.estimate()
     }
 
-    /// The pose after the wheels turned `turned` over `dt_s`, starting at the held omegas and
-    /// ending at `omega_end`. When the angles say the duties changed once in between (the
-    /// usual case: the bridge writes about once per sample), the switch time is recovered
-    /// from them and the two pieces are integrated exactly; otherwise the displacement is one
-    /// arc spread evenly over the interval.
-    fn moved(&self, turned: [f64; 4], omega_end: [f64; 4], dt_s: f64) -> Pose2 {
+    /// Moves the pose (predicts the EKF) by what the wheels turned, `turned`, over `(t0_s,
+    /// t1_s]`, starting at the held omegas and ending at `omega_end`, the process noise's
+    /// standard deviations scaled by `noise_scale`. When the angles say the duties changed
+    /// once in between (the usual case: the bridge writes about once per sample), the switch
+    /// time is recovered from them and the two pieces are integrated exactly; otherwise the
+    /// displacement is one arc spread evenly over the interval.
+    fn moved(
+        &mut self,
+        t0_s: f64,
+        t1_s: f64,
+        turned: [f64; 4],
+        omega_end: [f64; 4],
+        noise_scale: f64,
+    ) {
+        let dt_s = t1_s - t0_s;
         let (w0, w1) = (self.omega, omega_end);
         let (mut num, mut den) = (0.0, 0.0);
         for i in 0..4 {
@@ -303,13 +297,18 @@ impl Estimator {
                 (model - turned[i]).abs() <= 1e-6 + 1e-3 * turned[i].abs()
             });
             if fits {
-                let p = integrate_body_twist(self.pose, self.geometry.forward(w0), a);
-                return integrate_body_twist(p, self.geometry.forward(w1), dt_s - a);
+                let first = Motion { body: self.geometry.forward(w0), twist_s: a, noise_scale };
+                let second =
+                    Motion { body: self.geometry.forward(w1), twist_s: dt_s - a, noise_scale };
+                self.fusion.predict(t0_s, t0_s + a, first);
+                self.fusion.predict(t0_s + a, t1_s, second);
+                return;
             }
         }
         // The displacement as a constant body twist over one unit of time: the same arc as
         // spreading it over the interval.
-        integrate_body_twist(self.pose, self.geometry.forward(turned), 1.0)
+        let arc = Motion { body: self.geometry.forward(turned), twist_s: 1.0, noise_scale };
+        self.fusion.predict(t0_s, t1_s, arc);
     }
 
     /// Whether holding the newest omegas for `dt` is a fair guess ([`Estimator::advance_to`]).
@@ -327,7 +326,8 @@ impl Estimator {
                 let dt = now_s - t;
                 if self.integrable(dt) {
                     if dt > 0.0 {
-                        self.pose = integrate_body_twist(self.pose, self.body, dt);
+                        let held = Motion { body: self.body, twist_s: dt, noise_scale: 1.0 };
+                        self.fusion.predict(t, now_s, held);
                         for (a, w) in self.angle_rad.iter_mut().zip(self.omega) {
                             *a += w * dt;
                         }
@@ -348,17 +348,19 @@ impl Estimator {
     /// The robot is at `pose` now: the next interval starts from there (the wheels keep doing
     /// what the newest sample says).
     pub fn reset(&mut self, pose: Pose2) {
-        self.pose = pose;
+        self.fusion.reset(pose, None, self.stamp_s);
     }
 
     /// The newest estimate: the pose at the newest stamp, the world twist of the newest sample.
     pub fn estimate(&self) -> PoseEstimate {
+        let belief = self.fusion.belief();
         PoseEstimate {
             header: Header::default(),
-            pose: self.pose,
-            twist: frames::body_to_world(self.pose.theta, self.body),
+            pose: belief.mean,
+            twist: frames::body_to_world(belief.mean.theta, self.body),
             gaps: self.gaps.count(),
             last_gap_s: self.gaps.last_s(),
+            covariance: belief.upper(),
             through: self.seq.map(|seq| WheelMark {
                 seq,
                 omega: self.omega,

@@ -3,49 +3,12 @@
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use omni_estimator::Estimator;
-use omni_mecanum::{Geometry, wrap_angle};
-use omni_protocol::{Header, Pose2, PoseEstimate, Twist2, WheelState};
+use omni_mecanum::wrap_angle;
+use omni_protocol::{Pose2, PoseEstimate, Twist2};
 
-const G: Geometry = Geometry::SEED;
+mod common;
 
-/// A publisher of wheel states as the bridge is one: its angles integrate every omega it held
-/// (`hold`) whether or not it published them.
-#[derive(Default)]
-struct Wheels {
-    seq: u64,
-    omega: [f64; 4],
-    angle_rad: [f64; 4],
-    t: Option<f64>,
-}
-
-impl Wheels {
-    /// Holds `body`'s wheel speeds from `t` on, without publishing.
-    fn hold(&mut self, body: Twist2, t: f64) {
-        if let Some(t0) = self.t
-            && t > t0
-        {
-            for (a, w) in self.angle_rad.iter_mut().zip(self.omega) {
-                *a += w * (t - t0);
-            }
-        }
-        if t.is_finite() {
-            self.t = Some(t);
-        }
-        self.omega = G.inverse(body);
-    }
-
-    /// Holds `body` from `t` on and publishes that.
-    fn sample(&mut self, body: Twist2, t: f64) -> WheelState {
-        self.hold(body, t);
-        self.seq += 1;
-        WheelState {
-            header: Header::new(self.seq, 0),
-            omega: self.omega,
-            duty: [0; 4],
-            angle_rad: self.angle_rad,
-        }
-    }
-}
+use common::{G, Wheels};
 
 fn close(a: Pose2, b: Pose2, eps: f64) -> bool {
     (a.x - b.x).abs() < eps && (a.y - b.y).abs() < eps && wrap_angle(a.theta - b.theta).abs() < eps

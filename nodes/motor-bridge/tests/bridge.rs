@@ -198,6 +198,7 @@ fn garbage() -> Vec<(Vec<u8>, &'static str)> {
         twist: Twist2::ZERO,
         gaps: 0,
         last_gap_s: 0.0,
+        covariance: [0.0; 6],
         through: None,
     });
     let valid = twist(Twist2::new(0.3, 0.0, 0.0));

@@ -24,6 +24,7 @@ fn pose(x: f64) -> PoseEstimate {
         twist: Twist2::ZERO,
         gaps: 0,
         last_gap_s: 0.0,
+        covariance: [0.0; 6],
         through: None,
     }
 }
@@ -101,6 +102,7 @@ async fn typed_pubsub_drops_garbage_and_keeps_only_the_newest_command() {
             twist: Twist2::ZERO,
             gaps: 0,
             last_gap_s: 0.0,
+            covariance: [0.0; 6],
             through: None,
         }),
     )
@@ -207,6 +209,7 @@ async fn decoding_subscriptions_hand_over_bad_samples_and_raw_ones_see_every_key
         twist: Twist2::ZERO,
         gaps: 0,
         last_gap_s: 0.0,
+        covariance: [0.0; 6],
         through: None,
     };
     let sent = poses.put(pose).await.unwrap();

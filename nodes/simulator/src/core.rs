@@ -99,6 +99,7 @@ impl SimulatorCore {
                 twist: self.plant.world_twist(),
                 gaps: 0,
                 last_gap_s: 0.0,
+                covariance: [0.0; 6],
                 through: None,
             },
         }
@@ -121,6 +122,7 @@ impl SimulatorCore {
                 twist: self.plant.world_twist(),
                 gaps: 0,
                 last_gap_s: 0.0,
+                covariance: [0.0; 6],
                 through: None,
             },
         }

@@ -110,6 +110,7 @@ mod tests {
             twist: Twist2::ZERO,
             gaps: 0,
             last_gap_s: 0.0,
+            covariance: [0.0; 6],
             through: None,
         };
         let good = sample(PoseEstimate::ENCODING, omni_protocol::encode(&p));

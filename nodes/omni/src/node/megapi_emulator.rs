@@ -171,7 +171,7 @@ pub fn run(args: Args) -> Result<()> {
                                 .lock()
                                 .unwrap_or_else(|e| e.into_inner())
                                 .pose_at(Instant::now());
-                            let msg = PoseEstimate { header: Header::default(), pose, twist, gaps: 0, last_gap_s: 0.0, through: None };
+                            let msg = PoseEstimate { header: Header::default(), pose, twist, gaps: 0, last_gap_s: 0.0, covariance: [0.0; 6], through: None };
                             truth.put(msg).await?;
                         }
                     }
