@@ -49,6 +49,7 @@ mod localize;
 mod rebaseline;
 mod ring;
 pub mod shell;
+pub mod slam;
 
 use omni_mecanum::{Geometry, frames};
 use omni_protocol::{Header, Pose2, PoseEstimate, Twist2, WheelMark, WheelState};
@@ -58,6 +59,7 @@ pub use ekf::{Belief, Measurement, Motion, Verdict};
 pub use fusion::{Fusion, LandmarkCounts};
 pub use gaps::Gaps;
 pub use rebaseline::Rebaseline;
+pub use slam::{Slam, SlamConfig};
 
 /// The dead-reckoning core.
 #[derive(Debug, Clone)]

@@ -11,5 +11,6 @@ pub mod model;
 
 pub use map::{Landmark, LandmarkMap};
 pub use model::{
-    CameraMount, Observation, incidence_rad, landmark_from, observe, observe_jacobians,
+    CameraMount, Observation, incidence_rad, landmark_from, landmark_from_jacobians, observe,
+    observe_jacobians,
 };

@@ -132,3 +132,22 @@ pub fn incidence_rad(robot: Pose2, mount: CameraMount, landmark: &Landmark) -> f
     let to_camera = (cam.y - landmark.y_m).atan2(cam.x - landmark.x_m);
     wrap_angle(to_camera - landmark.yaw_rad).abs()
 }
+
+/// The Jacobians of [`landmark_from`] (rows: x, y, yaw of the landmark) with respect to the
+/// robot pose (x, y, theta) and to the observation (range, bearing, yaw): how a landmark seen
+/// for the first time inherits the robot's uncertainty and the detection's (EKF-SLAM).
+pub fn landmark_from_jacobians(
+    robot: Pose2,
+    mount: CameraMount,
+    obs: &Observation,
+) -> (Matrix3<f64>, Matrix3<f64>) {
+    let cam = mount.world_pose(robot);
+    let (sp, cp) = (cam.theta + obs.bearing_rad).sin_cos();
+    let (s, c) = robot.theta.sin_cos();
+    let dcx = -s * mount.x_m - c * mount.y_m;
+    let dcy = c * mount.x_m - s * mount.y_m;
+    let r = obs.range_m;
+    let g_robot = Matrix3::new(1.0, 0.0, dcx - r * sp, 0.0, 1.0, dcy + r * cp, 0.0, 0.0, 1.0);
+    let g_obs = Matrix3::new(cp, -r * sp, 0.0, sp, r * cp, 0.0, 0.0, 0.0, 1.0);
+    (g_robot, g_obs)
+}
