@@ -45,6 +45,7 @@ pub mod config;
 pub mod ekf;
 pub mod fusion;
 pub mod gaps;
+mod joint;
 mod localize;
 mod rebaseline;
 mod ring;

@@ -20,6 +20,10 @@ impl<T: Copy> Ring<T> {
         self.buf.len()
     }
 
+    pub fn is_empty(&self) -> bool {
+        self.buf.is_empty()
+    }
+
     pub fn is_full(&self) -> bool {
         self.buf.len() == self.cap
     }
@@ -58,6 +62,21 @@ impl<T: Copy> Ring<T> {
         }
     }
 
+    /// Removes and returns the oldest.
+    pub fn pop_front(&mut self) -> Option<T> {
+        let first = *self.first()?;
+        if self.buf.len() < self.cap {
+            // Not wrapped yet: shift down (short rings; the wrapped case below is O(1)).
+            self.buf.remove(0);
+        } else {
+            // Full: the slot becomes the newest's, so rotate the buffer to start at `head`.
+            self.buf.rotate_left(self.head);
+            self.head = 0;
+            self.buf.remove(0);
+        }
+        Some(first)
+    }
+
     /// Swaps the `i`-th and `j`-th oldest.
     pub fn swap(&mut self, i: usize, j: usize) {
         let (a, b) = (self.slot(i), self.slot(j));
@@ -78,7 +97,7 @@ mod tests {
     #[test]
     fn oldest_first_and_full_drops_the_oldest() {
         let mut r = Ring::with_capacity(3);
-        assert!(r.len() == 0 && r.last().is_none());
+        assert!(r.is_empty() && r.last().is_none());
         assert_eq!((r.push(1), r.push(2), r.push(3)), (None, None, None));
         assert!(r.is_full());
         assert_eq!(r.push(4), Some(1));
@@ -86,6 +105,12 @@ mod tests {
         r.swap(0, 2);
         *r.get_mut(1).unwrap() = 9;
         assert_eq!((r.get(0), r.get(1), r.get(2)), (Some(&4), Some(&9), Some(&2)));
+        assert_eq!((r.pop_front(), r.len(), r.first()), (Some(4), 2, Some(&9)));
+        assert_eq!(r.push(6), None);
+        assert_eq!(
+            (r.pop_front(), r.pop_front(), r.pop_front(), r.pop_front()),
+            (Some(9), Some(2), Some(6), None)
+        );
         r.clear();
         assert_eq!((r.len(), r.push(5), r.first()), (0, None, Some(&5)));
     }

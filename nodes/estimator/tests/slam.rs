@@ -78,33 +78,50 @@ fn view(truth: Pose2, tags: &[Landmark]) -> Vec<Measurement> {
 }
 
 /// Drives the square with odometry that overestimates forward motion by `scale_fwd` and
-/// rotation by `scale_turn`; returns the filter and the true final pose.
+/// rotation by `scale_turn`, detections at 10 Hz delivered `latency_s` after their capture;
+/// returns the filter (flushed) and the true final pose.
 fn run(
     scale_fwd: f64,
     scale_turn: f64,
     slam_cfg: SlamConfig,
     extra: &[(usize, Measurement)],
+    latency_s: f64,
 ) -> (Slam, Pose2) {
     let tags = arena();
     let mut slam = Slam::new(EkfConfig::default(), slam_cfg, MOUNT, Pose2::default());
     let mut truth = Pose2::default();
     let dt = 0.02;
     let mut k = 0usize;
+    let mut waiting: Vec<(f64, Vec<Measurement>)> = Vec::new();
     for (len_s, body) in square_twice() {
         let steps = (len_s / dt).round() as usize;
         for _ in 0..steps {
             truth = integrate_body_twist(truth, body, dt);
             let odo = Twist2::new(body.vx * scale_fwd, body.vy * scale_fwd, body.wz * scale_turn);
-            slam.predict(Motion { body: odo, twist_s: dt, noise_scale: 1.0 });
+            let t = dt * k as f64;
+            slam.predict(t, t + dt, Motion { body: odo, twist_s: dt, noise_scale: 1.0 });
             k += 1;
+            let now = dt * k as f64;
             if k.is_multiple_of(5) {
-                slam.on_measurements(&view(truth, &tags));
+                waiting.push((now, view(truth, &tags)));
             }
             for (_, m) in extra.iter().filter(|(at, _)| *at == k) {
-                slam.on_measurements(std::slice::from_ref(m));
+                waiting.push((now, vec![*m]));
             }
+            waiting.retain(|(captured, ms)| {
+                let due = captured + latency_s <= now + 1e-9;
+                if due {
+                    slam.on_measurements(*captured, ms);
+                }
+                !due
+            });
         }
     }
+    // What is still on its way arrives (late, within the lag).
+    for (captured, ms) in &waiting {
+        slam.on_measurements(*captured, ms);
+    }
+    slam.flush();
     (slam, truth)
 }
 
@@ -120,7 +137,7 @@ fn map_errors(slam: &Slam) -> Vec<(u32, f64)> {
 
 #[test]
 fn exact_odometry_and_detections_map_the_tags_exactly() {
-    let (slam, truth) = run(1.0, 1.0, SlamConfig::default(), &[]);
+    let (slam, truth) = run(1.0, 1.0, SlamConfig::default(), &[], 0.0);
     let errors = map_errors(&slam);
     assert_eq!(errors.len(), 5, "{errors:?}");
     assert!(errors.iter().all(|(_, e)| *e < 1e-6), "{errors:?}");
@@ -134,7 +151,7 @@ fn exact_odometry_and_detections_map_the_tags_exactly() {
 #[test]
 fn biased_odometry_is_corrected_by_the_map_it_builds() {
     // Odometry 3 % long forward and 4 % short in rotation (the realistic plant's order).
-    let (slam, truth) = run(1.03, 0.96, SlamConfig::default(), &[]);
+    let (slam, truth) = run(1.03, 0.96, SlamConfig::default(), &[], 0.0);
     let errors = map_errors(&slam);
     let mean = errors.iter().map(|(_, e)| e).sum::<f64>() / errors.len() as f64;
     assert_eq!(errors.len(), 5);
@@ -178,9 +195,29 @@ fn a_one_off_wrong_id_stays_out_of_the_map_after_n_sightings() {
         sigma: [0.0; 3],
     };
     let cfg = SlamConfig { confirm_after: 3, ..SlamConfig::default() };
-    let (slam, _) = run(1.0, 1.0, cfg, &[(10, stray)]);
+    let (slam, _) = run(1.0, 1.0, cfg, &[(10, stray)], 0.0);
     assert!(slam.landmarks().all(|l| l.id != 77));
     assert_eq!(slam.landmarks().count(), 5, "the real ones, seen more often, are in");
-    let (eager, _) = run(1.0, 1.0, SlamConfig::default(), &[(10, stray)]);
+    let (eager, _) = run(1.0, 1.0, SlamConfig::default(), &[(10, stray)], 0.0);
     assert!(eager.landmarks().any(|l| l.id == 77), "at first sight it would be");
+}
+
+#[test]
+fn detections_300_ms_late_build_the_same_map() {
+    let (on_time, _) = run(1.03, 0.96, SlamConfig::default(), &[], 0.0);
+    let (late, _) = run(1.03, 0.96, SlamConfig::default(), &[], 0.3);
+    let (a, b) = (on_time.robot(), late.robot());
+    assert!(
+        (a.mean.x - b.mean.x).abs() < 1e-9 && (a.mean.y - b.mean.y).abs() < 1e-9,
+        "{a:?} vs {b:?}"
+    );
+    assert!((a.cov - b.cov).abs().max() < 1e-12);
+    for (x, y) in on_time.landmarks().zip(late.landmarks()) {
+        assert_eq!(x.id, y.id);
+        assert!((x.x_m - y.x_m).abs() < 1e-9 && (x.y_m - y.y_m).abs() < 1e-9, "{x:?} vs {y:?}");
+    }
+    assert_eq!(on_time.counts(), late.counts());
+    // Beyond the lag: too late, counted.
+    let (later, _) = run(1.03, 0.96, SlamConfig { lag_s: 0.2, ..SlamConfig::default() }, &[], 0.3);
+    assert!(later.counts().too_late > 100, "{:?}", later.counts());
 }
