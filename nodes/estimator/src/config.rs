@@ -72,6 +72,13 @@ impl EkfConfig {
         if self.use_yaw { Self::GATE_3DOF } else { Self::GATE_2DOF }
     }
 
+    /// The variance (x and y each, m^2; theta, rad^2) of `len_s` of motion lost outright.
+    pub fn lost_variance(&self, len_s: f64) -> [f64; 3] {
+        let len = len_s.max(0.0);
+        let xy = (self.lost_speed_m_s * len).powi(2);
+        [xy, xy, (self.lost_turn_rad_s * len).powi(2)]
+    }
+
     /// Standard deviations of a detection at `range_m` whose detector gave `given` (0: none).
     pub fn sigma(&self, range_m: f64, given: [f64; 3]) -> [f64; 3] {
         let default = [

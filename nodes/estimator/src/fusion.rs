@@ -134,9 +134,7 @@ impl Fusion {
     /// The motion over `(t0_s, t1_s]` is lost: the covariance grows by what the robot could
     /// have done in that time ([`EkfConfig::lost_speed_m_s`], [`EkfConfig::lost_turn_rad_s`]).
     pub fn lost(&mut self, t0_s: f64, t1_s: f64) {
-        let len = (t1_s - t0_s).max(0.0);
-        let xy = (self.cfg.lost_speed_m_s * len).powi(2);
-        let var = [xy, xy, (self.cfg.lost_turn_rad_s * len).powi(2)];
+        let var = self.cfg.lost_variance(t1_s - t0_s);
         let before = self.belief;
         self.belief = ekf::inflate(&before, var);
         self.record(Interval { t0_s, t1_s, step: Step::Lost(var), before });

@@ -66,6 +66,29 @@ impl Joint {
         self.counts = other.counts;
     }
 
+    pub fn config(&self) -> &EkfConfig {
+        &self.cfg
+    }
+
+    /// Starts again at `pose` (uncertain by `cov`, else the configured initial), no map.
+    pub fn restart(&mut self, pose: Pose2, cov: Option<Matrix3<f64>>) {
+        let mut b =
+            Belief::new(pose, self.cfg.initial_sigma_xy_m, self.cfg.initial_sigma_theta_rad);
+        if let Some(cov) = cov {
+            b.cov = cov;
+        }
+        self.ids.clear();
+        self.candidates.clear();
+        self.set_robot(&b);
+    }
+
+    /// The robot's variances grow by `var` (x, y each; theta): motion lost.
+    pub fn inflate(&mut self, var: [f64; 3]) {
+        for (i, v) in var.into_iter().enumerate() {
+            self.p[(i, i)] += v;
+        }
+    }
+
     fn live(&self) -> usize {
         3 + 3 * self.ids.len()
     }

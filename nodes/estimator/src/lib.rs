@@ -40,9 +40,11 @@
 //! what the robot could have done over motion lost outright. [`Estimator::on_landmarks`] fuses
 //! detections of the map's landmarks ([`Estimator::with_landmarks`]) at the state they were
 //! captured at, however late (within the history kept). The pose carries the covariance.
+//! [`Estimator::with_slam`] runs EKF-SLAM ([`slam`]) instead: no map at the start.
 
 pub mod config;
 pub mod ekf;
+mod filter;
 pub mod fusion;
 pub mod gaps;
 mod joint;
@@ -57,6 +59,7 @@ use omni_protocol::{Header, Pose2, PoseEstimate, Twist2, WheelMark, WheelState};
 
 pub use config::EkfConfig;
 pub use ekf::{Belief, Measurement, Motion, Verdict};
+use filter::Filter;
 pub use fusion::{Fusion, LandmarkCounts};
 pub use gaps::Gaps;
 pub use rebaseline::Rebaseline;
@@ -67,7 +70,7 @@ pub use slam::{Slam, SlamConfig};
 pub struct Estimator {
     geometry: Geometry,
     /// The EKF: its mean is the pose (dead reckoning to the bit without detections).
-    fusion: Fusion,
+    filter: Filter,
     /// Body twist of the newest sample's omegas: what the robot does from `stamp_s` on.
     body: Twist2,
     /// The newest sample's omegas, rad/s.
@@ -121,7 +124,7 @@ impl Estimator {
     pub fn new(geometry: Geometry, initial: Pose2) -> Self {
         Self {
             geometry,
-            fusion: Fusion::new(EkfConfig::default(), initial),
+            filter: Filter::Localize(Box::new(Fusion::new(EkfConfig::default(), initial))),
             body: Twist2::ZERO,
             omega: [0.0; 4],
             angle_rad: [0.0; 4],
@@ -142,7 +145,7 @@ impl Estimator {
     /// stamp not integrated again.
     pub fn resume_from(mut self, last: &PoseEstimate, stamp_s: f64) -> Self {
         let at = stamp_s.is_finite().then_some(stamp_s);
-        self.fusion.reset(last.pose, Belief::cov_from_upper(last.covariance), at);
+        self.filter.reset(last.pose, Belief::cov_from_upper(last.covariance), at);
         self.gaps.restore(last.gaps, last.last_gap_s);
         self.resume_at_s = stamp_s.is_finite().then_some(stamp_s);
         self.resume_marked = false;
@@ -211,7 +214,7 @@ impl Estimator {
             // what the wheels did from then to this one is unknown, so this is a re-baseline
             // as well as a gap, and the log says so.
             self.gaps.on_unfilled(stamp_s - t0);
-            self.fusion.lost(t0, stamp_s);
+            self.filter.lost(t0, stamp_s);
             self.rebaselines += 1;
             self.last_rebaseline = Some(Rebaseline::ResumedStateGone { after_s: stamp_s - t0 });
         }
@@ -227,7 +230,7 @@ impl Estimator {
                 let moved = turned.iter().any(|a| a.abs() > MOVED_RAD);
                 let gap = self.gaps.on_interval(stamp_s - t, step, moved);
                 if moved {
-                    let scale = if gap { self.fusion.config().gap_noise_scale } else { 1.0 };
+                    let scale = if gap { self.filter.config().gap_noise_scale } else { 1.0 };
                     self.moved(t, stamp_s, turned, wheels.omega, scale);
                 }
             }
@@ -303,15 +306,15 @@ impl Estimator {
                 let first = Motion { body: self.geometry.forward(w0), twist_s: a, noise_scale };
                 let second =
                     Motion { body: self.geometry.forward(w1), twist_s: dt_s - a, noise_scale };
-                self.fusion.predict(t0_s, t0_s + a, first);
-                self.fusion.predict(t0_s + a, t1_s, second);
+                self.filter.predict(t0_s, t0_s + a, first);
+                self.filter.predict(t0_s + a, t1_s, second);
                 return;
             }
         }
         // The displacement as a constant body twist over one unit of time: the same arc as
         // spreading it over the interval.
         let arc = Motion { body: self.geometry.forward(turned), twist_s: 1.0, noise_scale };
-        self.fusion.predict(t0_s, t1_s, arc);
+        self.filter.predict(t0_s, t1_s, arc);
     }
 
     /// Whether holding the newest omegas for `dt` is a fair guess ([`Estimator::advance_to`]).
@@ -330,7 +333,7 @@ impl Estimator {
                 if self.integrable(dt) {
                     if dt > 0.0 {
                         let held = Motion { body: self.body, twist_s: dt, noise_scale: 1.0 };
-                        self.fusion.predict(t, now_s, held);
+                        self.filter.predict(t, now_s, held);
                         for (a, w) in self.angle_rad.iter_mut().zip(self.omega) {
                             *a += w * dt;
                         }
@@ -351,12 +354,12 @@ impl Estimator {
     /// The robot is at `pose` now: the next interval starts from there (the wheels keep doing
     /// what the newest sample says).
     pub fn reset(&mut self, pose: Pose2) {
-        self.fusion.reset(pose, None, self.stamp_s);
+        self.filter.reset(pose, None, self.stamp_s);
     }
 
     /// The newest estimate: the pose at the newest stamp, the world twist of the newest sample.
     pub fn estimate(&self) -> PoseEstimate {
-        let belief = self.fusion.belief();
+        let belief = &self.filter.belief();
         PoseEstimate {
             header: Header::default(),
             pose: belief.mean,

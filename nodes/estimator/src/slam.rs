@@ -11,8 +11,8 @@
 //! intervals of the last `lag_s` and the detections captured in them wait, and each detection
 //! rebuilds the state now from the lagged one (a copy, then those intervals and detections in
 //! capture order), so a detection up to `lag_s` late is fused at the state it was captured at,
-//! and at once. Older ones are too late (counted). Not yet here: the wiring into
-//! [`crate::Estimator`].
+//! and at once. Older ones are too late (counted). The estimator runs it with
+//! [`crate::Estimator::with_slam`].
 
 use omni_landmarks::{CameraMount, Landmark, LandmarkMap};
 use omni_protocol::Pose2;
@@ -54,6 +54,8 @@ const PENDING_DETECTIONS: usize = 512;
 /// EKF-SLAM with its lag.
 #[derive(Debug, Clone)]
 pub struct Slam {
+    slam: SlamConfig,
+    mount: CameraMount,
     lag_s: f64,
     /// The state at `committed_s`: every interval and detection up to then fused for good.
     committed: Joint,
@@ -70,6 +72,8 @@ impl Slam {
     pub fn new(cfg: EkfConfig, slam: SlamConfig, mount: CameraMount, initial: Pose2) -> Self {
         let committed = Joint::new(cfg, slam, mount, initial);
         Self {
+            slam,
+            mount,
             lag_s: slam.lag_s.max(0.0),
             head: committed.clone(),
             committed,
@@ -114,6 +118,36 @@ impl Slam {
             }
         }
         self.rebuild();
+    }
+
+    /// The robot is at `pose` (uncertain by `cov`, else the configured initial) as of `at_s`:
+    /// the map starts again, nothing captured before `at_s` is fused.
+    pub fn reset(&mut self, pose: Pose2, cov: Option<nalgebra::Matrix3<f64>>, at_s: Option<f64>) {
+        self.committed.restart(pose, cov);
+        self.head.copy_from(&self.committed);
+        self.pending.clear();
+        self.detections.clear();
+        self.committed_s = at_s.filter(|t| t.is_finite());
+    }
+
+    /// The motion over `(t0_s, t1_s]` is lost: the robot's covariance grows as in
+    /// localization ([`crate::fusion::Fusion::lost`]), at once.
+    pub fn lost(&mut self, t0_s: f64, t1_s: f64) {
+        let var = self.config().lost_variance(t1_s - t0_s);
+        self.committed.inflate(var);
+        self.head.inflate(var);
+    }
+
+    pub fn config(&self) -> &EkfConfig {
+        self.committed.config()
+    }
+
+    pub fn slam_config(&self) -> SlamConfig {
+        self.slam
+    }
+
+    pub fn mount(&self) -> CameraMount {
+        self.mount
     }
 
     /// Fuses everything pending for good (the end of a run, before the map is written).

@@ -2,12 +2,16 @@
 
 use std::f64::consts::{FRAC_PI_2, PI};
 
-use omni_estimator::{EkfConfig, Measurement, Motion, Slam, SlamConfig};
+use omni_estimator::{EkfConfig, Estimator, Measurement, Motion, Slam, SlamConfig};
 use omni_landmarks::{
     CameraMount, Landmark, incidence_rad, landmark_from, landmark_from_jacobians, observe,
 };
 use omni_mecanum::{integrate_body_twist, wrap_angle};
 use omni_protocol::{Pose2, Twist2};
+
+mod common;
+
+use common::{G, Wheels};
 
 fn tag(id: u32, x_m: f64, y_m: f64, yaw_rad: f64) -> Landmark {
     Landmark { id, x_m, y_m, yaw_rad, size_m: 0.16 }
@@ -220,4 +224,47 @@ fn detections_300_ms_late_build_the_same_map() {
     // Beyond the lag: too late, counted.
     let (later, _) = run(1.03, 0.96, SlamConfig { lag_s: 0.2, ..SlamConfig::default() }, &[], 0.3);
     assert!(later.counts().too_late > 100, "{:?}", later.counts());
+}
+
+#[test]
+fn the_estimator_in_slam_mode_maps_from_its_wheel_states() {
+    let tags = arena();
+    let mut e = Estimator::new(G, Pose2::default()).with_slam(SlamConfig::default(), MOUNT);
+    assert!(e.fusion().is_none());
+    let mut w = Wheels::default();
+    let mut truth = Pose2::default();
+    let mut t = 0.0;
+    e.on_wheels(&w.sample(Twist2::ZERO, t), t);
+    let mut waiting: Vec<(f64, Vec<Measurement>)> = Vec::new();
+    let mut k = 0usize;
+    let mut held = Twist2::ZERO;
+    for (len_s, body) in square_twice().into_iter().take(8) {
+        for _ in 0..(len_s / 0.02).round() as usize {
+            truth = integrate_body_twist(truth, held, 0.02);
+            t += 0.02;
+            held = body;
+            e.on_wheels(&w.sample(body, t), t);
+            k += 1;
+            if k.is_multiple_of(5) {
+                waiting.push((t, view(truth, &tags)));
+            }
+            // Delivered 0.1 s after capture.
+            waiting.retain(|(captured, ms)| {
+                let due = captured + 0.1 <= t + 1e-9;
+                if due {
+                    e.on_landmarks(*captured, ms);
+                }
+                !due
+            });
+        }
+    }
+    let p = e.estimate();
+    assert!((p.pose.x - truth.x).hypot(p.pose.y - truth.y) < 1e-6, "{:?} vs {truth:?}", p.pose);
+    assert!(p.covariance[0] > 0.0 && p.covariance[5] > 0.0);
+    let slam = e.slam_mut().expect("SLAM mode");
+    slam.flush();
+    let errors = map_errors(slam);
+    assert_eq!(errors.len(), 5, "{errors:?}");
+    assert!(errors.iter().all(|(_, x)| *x < 1e-6), "{errors:?}");
+    assert!(e.landmark_counts().used > 50);
 }
