@@ -12,13 +12,16 @@ use crate::cmd::{EStop, EStopRelease, TwistCmd, WheelDutyCmd};
 use crate::common::Header;
 use crate::keys::Topic;
 use crate::plan::{Goal, GoalStatus};
+use crate::sense::LandmarkDetections;
 use crate::state::{BridgeStatus, PoseEstimate, WheelState};
 
-/// The most bytes one decode may claim for variable-length data (strings). Without a limit a
-/// crafted length prefix makes bincode try a huge allocation and abort the process (upstream
-/// bincode issue 764). Our largest message, a [`BridgeStatus`] with every text at its limit, is
-/// under 1,100 bytes.
-pub const DECODE_LIMIT_BYTES: usize = 2048;
+/// The most bytes one decode may claim (bincode counts every field it decodes at its size in
+/// memory, and the bytes of strings). Without a limit a crafted length prefix makes bincode
+/// try a huge allocation and abort the process (upstream bincode issue 764). Our largest
+/// message, a [`LandmarkDetections`] with its 64 detections, claims 3,360 bytes (16 header, 8
+/// capture stamp, 8 length, 52 per detection); a [`BridgeStatus`] with every text at its limit
+/// is under 1,100 bytes.
+pub const DECODE_LIMIT_BYTES: usize = 4096;
 
 /// The MIME-like prefix of every Omni encoding string.
 pub const ENCODING_PREFIX: &str = "application/x-omni-bincode";
@@ -110,6 +113,13 @@ message!(WheelState, "omni.WheelState", 2, Topic::StateWheels, WheelState::check
 message!(BridgeStatus, "omni.BridgeStatus", 1, Topic::StateBridge, BridgeStatus::check);
 // Version 2: `gaps` and `last_gap_s`. Version 3: `through` (the wheel state integrated through).
 message!(PoseEstimate, "omni.PoseEstimate", 3, Topic::StatePose, PoseEstimate::check);
+message!(
+    LandmarkDetections,
+    "omni.LandmarkDetections",
+    1,
+    Topic::SenseLandmarks,
+    LandmarkDetections::check
+);
 
 /// Encodes a message: version byte, then bincode.
 pub fn encode<T: Message>(msg: &T) -> Vec<u8> {
@@ -173,6 +183,7 @@ pub enum AnyMessage {
     WheelState(WheelState),
     BridgeStatus(BridgeStatus),
     PoseEstimate(PoseEstimate),
+    LandmarkDetections(LandmarkDetections),
 }
 
 /// Calls `$body` with `$T` bound to the message type whose name is `$name`.
@@ -217,13 +228,17 @@ macro_rules! with_message_type {
                 type $T = $crate::PoseEstimate;
                 $body
             }
+            n if n == <$crate::LandmarkDetections>::TYPE_NAME => {
+                type $T = $crate::LandmarkDetections;
+                $body
+            }
             _ => $otherwise,
         }
     }};
 }
 
 /// Every message type's name, for help texts.
-pub const TYPE_NAMES: [&str; 9] = [
+pub const TYPE_NAMES: [&str; 10] = [
     Goal::TYPE_NAME,
     GoalStatus::TYPE_NAME,
     TwistCmd::TYPE_NAME,
@@ -233,6 +248,7 @@ pub const TYPE_NAMES: [&str; 9] = [
     WheelState::TYPE_NAME,
     BridgeStatus::TYPE_NAME,
     PoseEstimate::TYPE_NAME,
+    LandmarkDetections::TYPE_NAME,
 ];
 
 macro_rules! any_from {
@@ -251,7 +267,8 @@ any_from!(
     WheelDutyCmd,
     WheelState,
     BridgeStatus,
-    PoseEstimate
+    PoseEstimate,
+    LandmarkDetections
 );
 
 impl AnyMessage {
@@ -276,6 +293,7 @@ impl AnyMessage {
             AnyMessage::WheelDutyCmd(_) => WheelDutyCmd::TYPE_NAME,
             AnyMessage::WheelState(_) => WheelState::TYPE_NAME,
             AnyMessage::PoseEstimate(_) => PoseEstimate::TYPE_NAME,
+            AnyMessage::LandmarkDetections(_) => LandmarkDetections::TYPE_NAME,
         }
     }
 
@@ -290,6 +308,7 @@ impl AnyMessage {
             AnyMessage::WheelDutyCmd(m) => &m.header,
             AnyMessage::WheelState(m) => &m.header,
             AnyMessage::PoseEstimate(m) => &m.header,
+            AnyMessage::LandmarkDetections(m) => &m.header,
         }
     }
 }

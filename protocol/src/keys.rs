@@ -154,10 +154,11 @@ pub enum Topic {
     StateBridge,
     StatePose,
     SimTruth,
+    SenseLandmarks,
 }
 
 impl Topic {
-    pub const ALL: [Topic; 10] = [
+    pub const ALL: [Topic; 11] = [
         Topic::PlanGoal,
         Topic::PlanStatus,
         Topic::CmdTwist,
@@ -168,6 +169,7 @@ impl Topic {
         Topic::StateBridge,
         Topic::StatePose,
         Topic::SimTruth,
+        Topic::SenseLandmarks,
     ];
 
     /// Whether the topic has one key per command source (`cmd/twist/<source>`).
@@ -188,6 +190,7 @@ impl Topic {
             Topic::StateBridge => "state/bridge",
             Topic::StatePose => "state/pose",
             Topic::SimTruth => "sim/truth",
+            Topic::SenseLandmarks => "sense/landmarks",
         }
     }
 
@@ -261,7 +264,7 @@ impl FromStr for Key {
 
 /// Short names for a robot's topics on the command line: `omni echo pose` is
 /// `omni echo state/pose`.
-pub const ALIASES: [(&str, Topic); 10] = [
+pub const ALIASES: [(&str, Topic); 11] = [
     ("pose", Topic::StatePose),
     ("wheels", Topic::StateWheels),
     ("bridge", Topic::StateBridge),
@@ -272,6 +275,7 @@ pub const ALIASES: [(&str, Topic); 10] = [
     ("goal", Topic::PlanGoal),
     ("status", Topic::PlanStatus),
     ("truth", Topic::SimTruth),
+    ("landmarks", Topic::SenseLandmarks),
 ];
 
 impl Topic {
@@ -412,6 +416,7 @@ mod tests {
         assert_eq!(key_arg("/demo/x", one).unwrap(), "demo/x");
         assert_eq!(key_arg("twist", RobotScope::Any).unwrap(), "omni/*/cmd/twist/*");
         assert_eq!(key_arg("bridge", one).unwrap(), "omni/rb5/state/bridge");
+        assert_eq!(key_arg("landmarks", one).unwrap(), "omni/rb5/sense/landmarks");
         assert_eq!(key_arg("state/pose", RobotScope::Any).unwrap(), "omni/*/state/pose");
         let err = key_arg("poze", one).unwrap_err().to_string();
         assert!(

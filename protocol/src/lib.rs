@@ -2,7 +2,8 @@
 //!
 //! * [`common`]: the building blocks (header, pose, twist, wheel order).
 //! * One module per direction of flow: [`plan`] (planner <-> controller), [`cmd`] (to the
-//!   actuators), [`state`] (from the robot and the estimator).
+//!   actuators), [`state`] (from the robot and the estimator), [`sense`] (what the robot's
+//!   sensors perceive).
 //! * [`keys`]: the Zenoh key expressions `omni/<robot>/<topic>`.
 //! * [`codec`]: the one place that knows the byte format (version byte + bincode 2).
 //!
@@ -14,6 +15,7 @@ pub mod codec;
 pub mod common;
 pub mod keys;
 pub mod plan;
+pub mod sense;
 pub mod state;
 
 pub use cmd::{EStop, EStopRelease, TwistCmd, WheelDutyCmd};
@@ -21,4 +23,5 @@ pub use codec::{AnyMessage, DecodeError, Message, decode, encode};
 pub use common::{Header, Pose2, Twist2, Wheel};
 pub use keys::{Key, KeyArgError, KeyError, RobotName, RobotScope, SourceName, Topic};
 pub use plan::{Goal, GoalState, GoalStatus, Hold, Tolerance};
+pub use sense::{Detection, LandmarkDetections, MAX_DETECTIONS};
 pub use state::{BridgeStatus, LinkStatus, PoseEstimate, WheelMark, WheelState};

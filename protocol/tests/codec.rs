@@ -97,6 +97,25 @@ proptest! {
         let through = through.map(|(seq, omega, angle_rad)| WheelMark { seq, omega, angle_rad });
         round_trip(PoseEstimate { header: h, pose: p, twist: t, gaps, last_gap_s, through });
     }
+
+    #[test]
+    fn landmark_detections_round_trip(h in header(), capture_stamp_ns in any::<u64>(),
+                                      detections in prop::collection::vec(detection(), 0..=64)) {
+        round_trip(LandmarkDetections { header: h, capture_stamp_ns, detections });
+    }
+}
+
+fn detection() -> impl Strategy<Value = Detection> {
+    (any::<u32>(), 1e-9f64..1e3, finite(), finite(), 0.0f64..10.0, 0.0f64..10.0, 0.0f64..10.0)
+        .prop_map(|(id, range_m, bearing_rad, yaw_rad, sr, sb, sy)| Detection {
+            id,
+            range_m,
+            bearing_rad,
+            yaw_rad,
+            sigma_range_m: sr,
+            sigma_bearing_rad: sb,
+            sigma_yaw_rad: sy,
+        })
 }
 
 fn twist_cmd() -> TwistCmd {
@@ -124,6 +143,33 @@ fn wheel_state() -> WheelState {
         omega: [7.0562, -7.0562, 0.0, 28.2248],
         duty: [50, -50, 0, 200],
         angle_rad: [1.5, -1.5, 0.0, 6.0],
+    }
+}
+
+fn landmark_detections() -> LandmarkDetections {
+    LandmarkDetections {
+        header: Header::new(12, 1_100_000_000),
+        capture_stamp_ns: 1_000_000_000,
+        detections: vec![
+            Detection {
+                id: 7,
+                range_m: 1.25,
+                bearing_rad: 0.125,
+                yaw_rad: 3.0,
+                sigma_range_m: 0.035,
+                sigma_bearing_rad: 1f64.to_radians(),
+                sigma_yaw_rad: 2f64.to_radians(),
+            },
+            Detection {
+                id: 300,
+                range_m: 2.0,
+                bearing_rad: -0.5,
+                yaw_rad: -2.5,
+                sigma_range_m: 0.0,
+                sigma_bearing_rad: 0.0,
+                sigma_yaw_rad: 0.0,
+            },
+        ],
     }
 }
 
@@ -228,8 +274,10 @@ fn each_type_has_its_own_topic() {
         WheelState::TOPIC,
         BridgeStatus::TOPIC,
         PoseEstimate::TOPIC,
+        LandmarkDetections::TOPIC,
     ];
     assert_eq!(TwistCmd::TOPIC.as_str(), "cmd/twist");
+    assert_eq!(LandmarkDetections::TOPIC.as_str(), "sense/landmarks");
     let mut unique = topics.to_vec();
     unique.sort();
     unique.dedup();
@@ -272,6 +320,67 @@ fn wire_md_wheel_state_dump_is_exact() {
 fn wire_md_pose_estimate_dump_is_exact() {
     let bytes = encode(&pose_estimate());
     assert_eq!(hex(&wire_dump("PoseEstimate")), hex(&bytes));
+}
+
+#[test]
+fn wire_md_landmark_detections_dump_is_exact() {
+    let bytes = encode(&landmark_detections());
+    assert_eq!(hex(&wire_dump("LandmarkDetections")), hex(&bytes));
+    assert_eq!(
+        LandmarkDetections::ENCODING,
+        "application/x-omni-bincode;omni.LandmarkDetections/1"
+    );
+    let any = AnyMessage::decode(LandmarkDetections::ENCODING, &bytes).unwrap();
+    assert_eq!(any, AnyMessage::LandmarkDetections(landmark_detections()));
+}
+
+#[test]
+fn bad_detections_are_refused_naming_the_field() {
+    let refused = |f: &dyn Fn(&mut Detection), field: &str| {
+        let mut m = landmark_detections();
+        f(&mut m.detections[1]);
+        let err = decode::<LandmarkDetections>(&encode(&m)).unwrap_err();
+        assert!(matches!(err, DecodeError::Invalid { .. }), "{err}");
+        assert!(err.to_string().contains(field), "{field}: {err}");
+    };
+    refused(&|d| d.range_m = 0.0, "detections.range_m");
+    refused(&|d| d.range_m = -1.0, "detections.range_m");
+    refused(&|d| d.range_m = f64::INFINITY, "detections.range_m");
+    refused(&|d| d.bearing_rad = f64::NAN, "detections.bearing_rad");
+    refused(&|d| d.yaw_rad = f64::NEG_INFINITY, "detections.yaw_rad");
+    refused(&|d| d.sigma_range_m = -0.01, "detections.sigma_range_m");
+    refused(&|d| d.sigma_bearing_rad = f64::NAN, "detections.sigma_bearing_rad");
+    refused(&|d| d.sigma_yaw_rad = f64::INFINITY, "detections.sigma_yaw_rad");
+}
+
+#[test]
+fn at_most_64_detections() {
+    let one = landmark_detections().detections[0];
+    let mut m = landmark_detections();
+    m.detections = vec![one; MAX_DETECTIONS];
+    let bytes = encode(&m);
+    assert!(bytes.len() <= DECODE_LIMIT_BYTES, "{} bytes", bytes.len());
+    assert_eq!(decode::<LandmarkDetections>(&bytes).unwrap(), m);
+    // 64 detections with the largest ids: still within the decode limit.
+    m.detections.iter_mut().for_each(|d| d.id = u32::MAX);
+    m.header = Header::new(u64::MAX, u64::MAX);
+    m.capture_stamp_ns = u64::MAX;
+    assert_eq!(decode::<LandmarkDetections>(&encode(&m)).unwrap(), m);
+
+    // One more: the check refuses it by name, and so does the decoder at the length prefix.
+    m.detections.push(one);
+    let err = omni_protocol::Message::validate(&m).unwrap_err().to_string();
+    assert!(err.contains("detections (count, at most 64) = 65"), "{err}");
+    let err = decode::<LandmarkDetections>(&encode(&m)).unwrap_err();
+    assert!(matches!(err, DecodeError::Malformed { .. }), "{err}");
+    assert!(err.to_string().contains("at most 64 detections"), "{err}");
+    // A length prefix claiming 2^60 detections, with nothing behind it: refused at once.
+    let mut huge = encode(&landmark_detections());
+    huge.truncate(1 + 1 + 5 + 5);
+    huge.push(0xfd);
+    huge.extend_from_slice(&(1u64 << 60).to_le_bytes());
+    let err = decode::<LandmarkDetections>(&huge).unwrap_err();
+    assert!(err.to_string().contains("at most 64 detections"), "{err}");
 }
 
 #[test]

@@ -78,4 +78,22 @@ fn random_bytes_never_panic_or_overallocate() {
     hammer::<PoseEstimate>(7);
     hammer::<EStopRelease>(8);
     hammer::<BridgeStatus>(9);
+    hammer::<LandmarkDetections>(10);
+    // In the same test: the allocation watch is global, a test beside it would disturb it.
+    random_detection_lists(11);
+}
+
+/// Random bytes behind a valid start of a detection list (version, header, stamp, a length
+/// around 64), so the decoder gets as far as the detections themselves.
+fn random_detection_lists(seed: u64) {
+    let mut rng = Rng(seed);
+    for _ in 0..100_000 {
+        let mut buf = vec![LandmarkDetections::VERSION, 1, 2, 3, (rng.next() % 70) as u8];
+        let len = (rng.next() % 400) as usize;
+        buf.extend((0..len).map(|_| rng.next() as u8));
+        LARGEST.store(0, Ordering::Relaxed);
+        let _ = decode::<LandmarkDetections>(&buf);
+        let largest = LARGEST.load(Ordering::Relaxed);
+        assert!(largest <= DECODE_LIMIT_BYTES, "decoding {len} bytes allocated {largest} bytes");
+    }
 }

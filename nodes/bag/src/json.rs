@@ -73,6 +73,7 @@ pub fn to_wire(msg: &AnyMessage) -> (Vec<u8>, &'static str) {
         AnyMessage::WheelDutyCmd(m) => wire(m),
         AnyMessage::WheelState(m) => wire(m),
         AnyMessage::PoseEstimate(m) => wire(m),
+        AnyMessage::LandmarkDetections(m) => wire(m),
     }
 }
 

@@ -38,11 +38,21 @@ impl Qos {
         express: true,
     };
 
+    /// Sensor streams: dropped under congestion, since a late measurement is worth less than
+    /// the fresh one behind it (a tag detection is judged by its capture time, and the next
+    /// image comes within 0.1 s); sent at once, never batched.
+    pub const SENSE: Qos = Qos {
+        congestion_control: CongestionControl::Drop,
+        priority: Priority::DEFAULT,
+        express: true,
+    };
+
     /// The QoS of `topic`.
     pub const fn of(topic: Topic) -> Qos {
         match topic {
             Topic::CmdTwist | Topic::CmdWheelDuty => Qos::COMMAND,
             Topic::CmdEStop | Topic::CmdEStopRelease => Qos::ESTOP,
+            Topic::SenseLandmarks => Qos::SENSE,
             Topic::PlanGoal
             | Topic::PlanStatus
             | Topic::StateWheels
@@ -100,11 +110,12 @@ mod tests {
     use super::*;
 
     #[test]
-    fn commands_drop_everything_else_blocks() {
+    fn commands_and_sensors_drop_everything_else_blocks() {
         for topic in Topic::ALL {
             let qos = Qos::of(topic);
             assert!(qos.express, "{topic:?}");
-            let drop = matches!(topic, Topic::CmdTwist | Topic::CmdWheelDuty);
+            let drop =
+                matches!(topic, Topic::CmdTwist | Topic::CmdWheelDuty | Topic::SenseLandmarks);
             assert_eq!(qos.congestion_control == CongestionControl::Drop, drop, "{topic:?}");
         }
         assert_eq!(Qos::of_key("omni/r1/cmd/twist/teleop"), Qos::COMMAND);
@@ -112,6 +123,7 @@ mod tests {
         assert_eq!(Qos::of_key("omni/r1/cmd/estop_release"), Qos::ESTOP);
         assert_eq!(Qos::ESTOP.priority, Priority::RealTime);
         assert_eq!(Qos::of_key("somewhere/else"), Qos::STATE);
+        assert_eq!(Qos::of_key("omni/r1/sense/landmarks"), Qos::SENSE);
     }
 
     #[test]

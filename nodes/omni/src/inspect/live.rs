@@ -142,6 +142,16 @@ pub fn human(msg: &AnyMessage) -> String {
             m.last_refusal.as_deref().map_or_else(String::new, |r| format!(" last_refusal={r:?}")),
         ),
         AnyMessage::WheelDutyCmd(m) => format!("wheel={} duty={}", m.wheel, m.duty),
+        AnyMessage::LandmarkDetections(m) => {
+            let seen: Vec<String> = m
+                .detections
+                .iter()
+                .map(|d| {
+                    format!("id {} range={:.3} bearing={}", d.id, d.range_m, deg(d.bearing_rad))
+                })
+                .collect();
+            format!("capture_stamp_ns={} [{}]", m.capture_stamp_ns, seen.join(", "))
+        }
     };
     format!("seq={seq} {body}")
 }
