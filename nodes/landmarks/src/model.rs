@@ -41,6 +41,13 @@ impl CameraMount {
     }
 }
 
+/// The mount `[camera]` of `robot.toml` describes (its yaw in degrees there).
+impl From<&omni_mecanum::CameraConfig> for CameraMount {
+    fn from(c: &omni_mecanum::CameraConfig) -> Self {
+        CameraMount { x_m: c.x_m, y_m: c.y_m, yaw_rad: c.yaw_deg.to_radians() }
+    }
+}
+
 impl Default for CameraMount {
     fn default() -> Self {
         Self::CENTRE

@@ -27,6 +27,6 @@ pub use calibration::{DeadZoneMode, WheelCalibration};
 pub use drive::{DriveError, DriveModel, DriveOutput, MotorWiring};
 pub use intake::{Heard, Intake, StatusKey, StatusPacer};
 pub use kinematics::Geometry;
-pub use robot::{RobotConfig, Safety};
+pub use robot::{CameraConfig, RobotConfig, Safety};
 pub use safety::{GateError, GateState, SafetyGate};
 pub use se2::{integrate_body_twist, wrap_angle};

@@ -25,6 +25,60 @@ pub struct RobotConfig {
     /// The command sources and their ranks (`[sources.<name>]`); absent: [`default_sources`].
     #[serde(default = "default_sources")]
     pub sources: BTreeMap<String, SourceConfig>,
+    /// The camera that sees the landmarks (`[camera]`); absent: none fitted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<CameraConfig>,
+}
+
+/// `[camera]`: where the camera sits on the robot and what it sees. Plain numbers as written;
+/// `omni-landmarks` turns them into its `CameraMount` (`CameraMount::from(&CameraConfig)`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    /// The camera's centre forward of the robot's centre, body frame, metres.
+    pub x_m: f64,
+    /// Left of the robot's centre, metres.
+    pub y_m: f64,
+    /// The optical axis, counter-clockwise from the robot's forward axis, degrees.
+    pub yaw_deg: f64,
+    /// The horizontal field of view, degrees (a tag is seen within +-fov/2 of the axis).
+    #[serde(default = "default_fov_deg")]
+    pub fov_deg: f64,
+}
+
+fn default_fov_deg() -> f64 {
+    70.0
+}
+
+impl CameraConfig {
+    /// The field of view, radians.
+    pub fn fov_rad(&self) -> f64 {
+        self.fov_deg.to_radians()
+    }
+
+    fn validate(&self) -> Result<(), Invalid> {
+        for (key, v, limit) in [("x_m", self.x_m, 2.0), ("y_m", self.y_m, 2.0)] {
+            if !(v.is_finite() && v.abs() <= limit) {
+                return Err(Invalid::new(
+                    format!("camera.{key}"),
+                    format!("must be a finite number within +-{limit} m of the centre, got {v}"),
+                ));
+            }
+        }
+        if !(self.yaw_deg.is_finite() && self.yaw_deg.abs() <= 360.0) {
+            return Err(Invalid::new(
+                "camera.yaw_deg",
+                format!("must be a finite angle within +-360 deg, got {}", self.yaw_deg),
+            ));
+        }
+        if !(self.fov_deg.is_finite() && self.fov_deg > 0.0 && self.fov_deg < 180.0) {
+            return Err(Invalid::new(
+                "camera.fov_deg",
+                format!("must be 0 < fov < 180 deg, got {}", self.fov_deg),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// One command source (`cmd/twist/<name>`): the bridge obeys the highest `priority` whose last
@@ -204,6 +258,9 @@ impl Validate for RobotConfig {
                 positive(&format!("{key}.timeout_s"), t)?;
             }
         }
+        if let Some(camera) = &self.camera {
+            camera.validate()?;
+        }
         Ok(())
     }
 }
@@ -258,5 +315,31 @@ mod tests {
             "{unknown}"
         );
         assert!(error("[geometry\n").starts_with("robot.toml:1:"));
+    }
+
+    #[test]
+    fn the_camera_is_optional_and_checked_by_key() {
+        let camera = RobotConfig::seed().camera.expect("the RB5's camera is in robot.toml");
+        assert_eq!(
+            (camera.x_m, camera.y_m, camera.yaw_deg, camera.fov_deg),
+            (0.05, 0.0, 0.0, 70.0)
+        );
+        let start = SEED_ROBOT_TOML.find("[camera]").unwrap();
+        let end = start + SEED_ROBOT_TOML[start..].find("\n\n").unwrap();
+        let without = format!("{}{}", &SEED_ROBOT_TOML[..start], &SEED_ROBOT_TOML[end..]);
+        let robot = parse::<RobotConfig>("robot.toml", &without).unwrap();
+        assert_eq!(robot.camera, None);
+        let no_fov = with("fov_deg = 70.0", "");
+        assert_eq!(parse::<RobotConfig>("robot.toml", &no_fov).unwrap().camera, Some(camera));
+        let bad = with("fov_deg = 70.0", "fov_deg = 190.0");
+        let line = bad.lines().position(|l| l.contains("fov_deg = 190")).unwrap() + 1;
+        assert_eq!(
+            error(&bad),
+            format!("robot.toml:{line}: camera.fov_deg: must be 0 < fov < 180 deg, got 190")
+        );
+        assert!(error(&with("x_m = 0.05", "x_m = nan")).contains("camera.x_m"));
+        assert!(error(&with("yaw_deg = 0.0", "yaw_deg = 1000.0")).contains("camera.yaw_deg"));
+        let unknown = error(&with("[camera]\n", "[camera]\nz_m = 0.3\n"));
+        assert!(unknown.contains("unknown field"), "{unknown}");
     }
 }

@@ -1,12 +1,13 @@
 //! [`SimulatorCore`]: the simulator node in place of the motor bridge: the bridge's own intake
-//! ([`Intake`]: decoding, sources by rank, deadman, e-stop) and drive mapping, then the plant.
+//! ([`Intake`]: decoding, sources by rank, deadman, e-stop) and drive mapping, then the plant;
+//! with a landmark map, the camera ([`SimCamera`]) looking from the plant's true pose.
 
 use omni_mecanum::drive::DriveOutput;
 use omni_mecanum::robot::RobotConfig;
 use omni_mecanum::{GateError, Heard, Intake, SafetyGate};
 use omni_protocol::{BridgeStatus, Header, LinkStatus, Pose2, PoseEstimate, Twist2, WheelState};
 
-use crate::{Plant, PlantConfig};
+use crate::{Frame, Plant, PlantConfig, SimCamera};
 
 /// The name the simulator reports in `state/bridge`.
 pub const NODE: &str = "simulator";
@@ -31,6 +32,8 @@ pub struct SimulatorCore {
     applied: DriveOutput,
     /// Cumulative wheel angles of the duties applied, rad (what the bridge reports).
     angle_rad: [f64; 4],
+    /// Only with a landmark map.
+    camera: Option<SimCamera>,
 }
 
 impl SimulatorCore {
@@ -41,7 +44,35 @@ impl SimulatorCore {
             plant: Plant::new(robot, plant, initial),
             applied: DriveOutput::STOP,
             angle_rad: [0.0; 4],
+            camera: None,
         }
+    }
+
+    /// This simulator with a camera (`SimCamera::for_robot` builds the one a map, `robot.toml`
+    /// and the plant file describe).
+    pub fn with_camera(mut self, camera: SimCamera) -> Self {
+        self.camera = Some(camera);
+        self
+    }
+
+    pub fn camera(&self) -> Option<&SimCamera> {
+        self.camera.as_ref()
+    }
+
+    pub fn camera_mut(&mut self) -> Option<&mut SimCamera> {
+        self.camera.as_mut()
+    }
+
+    /// The camera at `now_s`, the plant's pose being the truth then (after
+    /// [`SimulatorCore::advance`] at `now_s`, or after [`SimulatorCore::step`] from `t` for `dt`
+    /// with `now_s = t + dt`): takes an image if one is due, and returns the oldest frame whose
+    /// latency has passed. Call until `None` (a slow tick may find two due); `None` at once
+    /// without a camera.
+    pub fn look(&mut self, now_s: f64) -> Option<Frame> {
+        let truth = self.plant.pose();
+        let camera = self.camera.as_mut()?;
+        camera.capture(now_s, truth);
+        camera.due(now_s)
     }
 
     /// A raw sample from `omni/<robot>/cmd/**`: the bridge's intake, byte for byte.

@@ -9,13 +9,17 @@
 //!   intake (sources by rank, deadman, e-stop) and drive mapping as the bridge, then the
 //!   plant. It reports the [`WheelState`] the bridge would report (the nominal omegas of the
 //!   duties: what the estimator believes) and the true pose (`sim/truth`).
+//! * [`SimCamera`] (`[camera]` of the plant file, [`PlantCamera`]): the landmarks of a map the
+//!   robot's camera sees from the true pose, with noise, dropouts, wrong ids, rate and latency.
 //! * [`Rng`]: a tiny seeded generator (SplitMix64 + Box-Muller), so runs repeat exactly.
 //!
 //! All pure: no I/O, no clock; time comes in as arguments.
 
+pub mod camera;
 mod core;
 pub mod shell;
 
+pub use crate::camera::{Frame, PlantCamera, SimCamera};
 pub use crate::core::{SimStep, SimulatorCore};
 
 use omni_mecanum::config::{Invalid, Validate};
@@ -101,6 +105,10 @@ pub struct PlantConfig {
     pub slip: Slip,
     #[serde(default)]
     pub noise: Noise,
+    /// The camera (`[camera]`), used when the simulation has a landmark map; absent:
+    /// [`PlantCamera::default`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<PlantCamera>,
 }
 
 fn default_lag_pieces() -> u32 {
@@ -116,6 +124,7 @@ impl Default for PlantConfig {
             wheels: PlantWheels::default(),
             slip: Slip::default(),
             noise: Noise::default(),
+            camera: None,
         }
     }
 }
@@ -156,7 +165,8 @@ impl Validate for PlantConfig {
         finite_in("slip.vx", self.slip.vx, 0.0, 1.0, "a fraction 0 <= slip < 1")?;
         finite_in("slip.vy", self.slip.vy, 0.0, 1.0, "a fraction 0 <= slip < 1")?;
         finite_in("slip.wz", self.slip.wz, 0.0, 1.0, "a fraction 0 <= slip < 1")?;
-        finite_in("noise.omega_rel", self.noise.omega_rel, 0.0, 1.0, "0 <= noise < 1")
+        finite_in("noise.omega_rel", self.noise.omega_rel, 0.0, 1.0, "0 <= noise < 1")?;
+        self.camera.as_ref().map_or(Ok(()), PlantCamera::validate)
     }
 }
 

@@ -7,13 +7,18 @@
 //! Like the bridge, it slows to an idle rate while the wheels are stopped and no command is
 //! being obeyed (a parked robot should cost next to nothing), and is back at full rate on the
 //! first command.
+//!
+//! With a camera (a landmark map, `--map`), each tick also lets the camera look from the true
+//! pose and publishes the frames whose latency has passed on `sense/landmarks`: the capture
+//! stamp is the simulator's stamp clock at the tick the image was taken, the header's at the
+//! publish. Parked, it still wakes for each image and each delivery.
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::Result;
 use omni_mecanum::StatusPacer;
-use omni_protocol::{BridgeStatus, PoseEstimate, Topic, WheelState};
+use omni_protocol::{BridgeStatus, Header, LandmarkDetections, PoseEstimate, Topic, WheelState};
 use omni_runtime::{Node, RateLimit};
 
 use crate::SimulatorCore;
@@ -23,6 +28,10 @@ const WARN_EVERY: Duration = Duration::from_secs(2);
 
 pub async fn run(node: &Node, core: SimulatorCore, rate_hz: f64, idle_rate_hz: f64) -> Result<()> {
     let clock = *node.clock();
+    let detections = match core.camera() {
+        Some(_) => Some(node.publisher::<LandmarkDetections>().await?),
+        None => None,
+    };
     let core = Arc::new(Mutex::new(core));
     let woken = Arc::new(tokio::sync::Notify::new());
     let prefix = format!("omni/{}/", node.robot());
@@ -66,7 +75,8 @@ pub async fn run(node: &Node, core: SimulatorCore, rate_hz: f64, idle_rate_hz: f
         // over. Under load that made an estimator take a step of 0.2 s of motion for an
         // impossible burst and re-baseline, losing it.
         let stamp_ns = clock.stamp_ns();
-        let (step, status, parked) = {
+        let mut frames = Vec::new();
+        let (step, status, parked, next_image_s) = {
             let mut core = lock(&core);
             if woke_early
                 && core.gate().stopped_at(now_s)
@@ -86,19 +96,38 @@ pub async fn run(node: &Node, core: SimulatorCore, rate_hz: f64, idle_rate_hz: f
             // twists) and the plant at rest (a lagging motor may still be spinning down).
             let parked =
                 step.wheels.duty == [0; 4] && core.plant().omega().iter().all(|w| w.abs() < 1e-9);
-            (step, status, parked)
+            while let Some(frame) = core.look(now_s) {
+                frames.push(frame);
+            }
+            let next_image_s = core.camera().and_then(|c| c.next_event_s());
+            (step, status, parked, next_image_s)
         };
         wheels.put_stamped(step.wheels, stamp_ns).await?;
         truth.put_stamped(step.truth, stamp_ns).await?;
         if let Some(status) = status {
             statuses.put(status).await?;
         }
+        if let Some(publisher) = &detections {
+            for frame in frames {
+                // The capture was at an earlier tick (or this one): back from this tick's stamp.
+                let ago_ns = ((now_s - frame.capture_s).max(0.0) * 1e9).round() as u64;
+                let msg = LandmarkDetections {
+                    header: Header::default(),
+                    capture_stamp_ns: stamp_ns.saturating_sub(ago_ns),
+                    detections: frame.detections,
+                };
+                publisher.put(msg).await?;
+            }
+        }
         idle = parked;
-        let wait = if idle {
+        let mut wait = if idle {
             idle_period.min(Duration::from_secs_f64(StatusPacer::PERIOD_S))
         } else {
             period
         };
+        if let Some(at_s) = next_image_s {
+            wait = wait.min(Duration::from_secs_f64((at_s - clock.now_s()).max(0.0)));
+        }
         next = tokio::time::Instant::now() + wait;
     }
 }

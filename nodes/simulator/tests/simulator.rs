@@ -23,7 +23,9 @@ fn the_ideal_plant_is_what_the_estimator_believes() {
     // ideal plant that is the truth.
     let robot = RobotConfig::seed();
     let ideal = plant_file("ideal.toml");
-    assert_eq!(ideal, PlantConfig::default());
+    // The nominal model exactly; its camera perfect (no noise, dropouts or wrong ids).
+    assert_eq!(PlantConfig { camera: None, ..ideal }, PlantConfig::default());
+    assert_eq!(ideal.camera, Some(omni_simulator::PlantCamera::PERFECT));
     let mut sim = SimulatorCore::new(&robot, &ideal, Pose2::default());
     let mut believed = Pose2::default();
     let dt = 0.05;

@@ -115,6 +115,10 @@ pub struct SimulatorArgs {
     /// Where the robot starts: x,y,theta (m, m, rad).
     #[arg(long, value_name = "X,Y,THETA", default_value = "0,0,0", allow_hyphen_values = true)]
     pub initial_pose: String,
+    /// A landmark map (configs/maps/*.toml): the simulated camera (robot.toml's and the plant
+    /// file's [camera]) sees its tags and publishes sense/landmarks. Without it, no camera.
+    #[arg(long, value_name = "FILE")]
+    pub map: Option<PathBuf>,
     #[command(flatten)]
     pub common: CommonArgs,
 }
@@ -127,7 +131,24 @@ pub fn run_simulator(args: SimulatorArgs) -> Result<()> {
     if !(args.rate_hz.is_finite() && (1.0..=1000.0).contains(&args.rate_hz)) {
         return Err(BadInput(format!("--rate-hz {}: must be 1..=1000", args.rate_hz)).into());
     }
-    let core = omni_simulator::SimulatorCore::new(&robot, &plant, initial);
+    let mut core = omni_simulator::SimulatorCore::new(&robot, &plant, initial);
+    if let Some(path) = &args.map {
+        let map: omni_landmarks::LandmarkMap = omni_mecanum::config::load(path)?;
+        let camera = omni_simulator::SimCamera::for_robot(&robot, &plant, &map);
+        let c = camera.config();
+        info!(
+            "camera: {} landmarks of {}, {} Hz, {} s latency, {}-{} m, fov {:.0} deg{}",
+            map.len(),
+            path.display(),
+            c.rate_hz,
+            c.latency_s,
+            c.min_range_m,
+            c.max_range_m,
+            camera.fov_rad().to_degrees(),
+            if robot.camera.is_none() { " (no [camera] in robot.toml: on the centre)" } else { "" }
+        );
+        core = core.with_camera(camera);
+    }
     if !(args.idle_rate_hz.is_finite() && args.idle_rate_hz >= 1.0) {
         return Err(BadInput(format!("--idle-rate-hz {}: must be >= 1", args.idle_rate_hz)).into());
     }
