@@ -34,6 +34,40 @@ fn seed_courses_load_and_scale() {
 }
 
 #[test]
+fn every_shipped_course_loads() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/courses");
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".toml"))
+        .collect();
+    names.sort();
+    for name in &names {
+        let course: Course = load(&dir.join(name)).unwrap_or_else(|e| panic!("{e}"));
+        assert!(!course.goals().is_empty(), "{name}");
+    }
+    for shipped in [
+        "arena-octagon.toml",
+        "arena-square.toml",
+        "closed-loop.toml",
+        "seed-robot.toml",
+        "seed-sim.toml",
+    ] {
+        assert!(names.iter().any(|n| n == shipped), "{shipped} is not in configs/courses");
+    }
+    let closed = course_file("closed-loop.toml").goals();
+    let poses: Vec<Pose2> = closed.iter().map(|(p, _)| *p).collect();
+    let pi = std::f64::consts::PI;
+    let expected = [
+        Pose2::new(0.0, 0.0, 0.0),
+        Pose2::new(1.0, 0.0, 0.0),
+        Pose2::new(1.0, 2.0, pi),
+        Pose2::default(),
+    ];
+    assert_eq!(poses, expected);
+}
+
+#[test]
 fn bad_courses_name_the_key_and_line() {
     let empty = course("waypoints = []\n").unwrap_err();
     assert_eq!(empty.to_string(), "course.toml:1: waypoints: the course has no waypoints");

@@ -1,0 +1,100 @@
+//! The simulated camera across processes: `omni simulator --map` publishes `sense/landmarks`
+//! at the camera's rate, each frame late by the camera's latency after its capture stamp, with
+//! the tags in view from where the robot stands (the robot parked: the simulator idles at 5 Hz,
+//! but wakes for every image).
+
+use std::f64::consts::PI;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use omni_landmarks::LandmarkMap;
+use omni_mecanum::RobotConfig;
+use omni_mecanum::config::load;
+use omni_protocol::{LandmarkDetections, Pose2};
+use omni_runtime::Node;
+use omni_simulator::{PlantConfig, SimCamera};
+use omni_tests::{Stack, workspace};
+
+const MAP: &str = "configs/maps/closed-loop.toml";
+const PLANT: &str = "configs/plants/realistic.toml";
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_simulator_publishes_what_its_camera_sees_at_its_rate_and_latency() {
+    let mut stack = Stack::new("camera");
+    stack.node("simulator", &["--map", MAP, "--plant", PLANT]);
+    let frames: Arc<Mutex<Vec<(Instant, LandmarkDetections)>>> = Arc::default();
+    let node = Node::start("watch", &stack.client_args()).await.unwrap();
+    let _sub = {
+        let frames = frames.clone();
+        node.subscribe::<LandmarkDetections>(
+            move |r| frames.lock().unwrap().push((r.received, r.msg)),
+            |_, e| panic!("undecodable sense/landmarks: {e}"),
+        )
+        .await
+        .unwrap()
+    };
+    // 40 frames: 4 s at 10 Hz once the simulator is up.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    while frames.lock().unwrap().len() < 40 {
+        let log = stack.proc("simulator").unwrap().log();
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "{} frames on sense/landmarks in 30 s\n{log}",
+            frames.lock().unwrap().len()
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let frames = frames.lock().unwrap().clone();
+    let log = stack.proc("simulator").unwrap().log();
+    assert!(log.contains("camera: 6 landmarks of configs/maps/closed-loop.toml"), "{log}");
+
+    // The rate, by the capture stamps (the simulator's clock) and by arrival (ours).
+    let n = frames.len() as f64 - 1.0;
+    let captured_s =
+        (frames.last().unwrap().1.capture_stamp_ns - frames[0].1.capture_stamp_ns) as f64 * 1e-9;
+    let arrived_s = (frames.last().unwrap().0 - frames[0].0).as_secs_f64();
+    assert!((9.0..=11.0).contains(&(n / captured_s)), "{} Hz by capture stamps", n / captured_s);
+    assert!((8.0..=12.0).contains(&(n / arrived_s)), "{} Hz by arrival", n / arrived_s);
+    for w in frames.windows(2) {
+        let gap_s = (w[1].1.capture_stamp_ns - w[0].1.capture_stamp_ns) as f64 * 1e-9;
+        let seq = (w[0].1.header.seq, w[1].1.header.seq);
+        assert!(seq.1 == seq.0 + 1, "a frame was lost: seq {seq:?}");
+        assert!((0.05..0.3).contains(&gap_s), "images {gap_s} s apart");
+    }
+    // Each published the camera's latency (0.1 s, at the simulator's 50 Hz ticks) after its
+    // capture, never before.
+    let late_s: Vec<f64> = frames
+        .iter()
+        .map(|(_, f)| (f.header.stamp_ns - f.capture_stamp_ns) as f64 * 1e-9)
+        .collect();
+    assert!(late_s.iter().all(|l| *l >= 0.1 - 1e-3), "published early: {late_s:?}");
+    let mean = late_s.iter().sum::<f64>() / late_s.len() as f64;
+    assert!((0.1..0.16).contains(&mean), "published {mean} s after the capture on average");
+
+    // The tags in view from the start (the origin, facing +x), as the plant's camera sees
+    // them; each detected at least once, and nothing else, near where it is.
+    let robot: RobotConfig = load(&workspace().join("configs/robot.toml")).unwrap();
+    let plant: PlantConfig = load(&workspace().join(PLANT)).unwrap();
+    let map: LandmarkMap = load(&workspace().join(MAP)).unwrap();
+    let camera = SimCamera::for_robot(&robot, &plant, &map);
+    let in_view: Vec<_> = camera.visible(Pose2::default()).collect();
+    assert!(!in_view.is_empty());
+    for (_, f) in &frames {
+        for d in &f.detections {
+            let (_, exact) = in_view
+                .iter()
+                .find(|(l, _)| l.id == d.id)
+                .unwrap_or_else(|| panic!("tag {} is not in view from the start: {f:?}", d.id));
+            assert!((d.range_m - exact.range_m).abs() < 5.0 * d.sigma_range_m, "{d:?} {exact:?}");
+            let bearing = (d.bearing_rad - exact.bearing_rad + PI).rem_euclid(2.0 * PI) - PI;
+            assert!(bearing.abs() < 5.0 * d.sigma_bearing_rad, "{d:?} {exact:?}");
+            assert!(d.sigma_range_m > 0.0 && d.sigma_bearing_rad > 0.0 && d.sigma_yaw_rad > 0.0);
+        }
+    }
+    for (l, _) in &in_view {
+        let seen = frames.iter().filter(|(_, f)| f.detections.iter().any(|d| d.id == l.id)).count();
+        // 5 % dropouts: missing from more than a fifth of the frames would be another fault.
+        assert!(seen as f64 >= 0.8 * frames.len() as f64, "tag {} in {seen} frames", l.id);
+    }
+    node.close("done").await;
+}
