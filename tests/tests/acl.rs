@@ -39,7 +39,7 @@ const MARKER: &str = "<!-- The access table:";
 
 /// Every node or tool that declares a liveliness token (`Node::start` names, `omni record`):
 /// each must have a row.
-const TOKENS: [&str; 10] = [
+const TOKENS: [&str; 11] = [
     "motor-bridge",
     "planner",
     "controller",
@@ -50,6 +50,8 @@ const TOKENS: [&str; 10] = [
     "estop",
     "record",
     "simulator",
+    // A tag detector on the robot (not an omni node: the robot's AprilTag pipeline, a script).
+    "detector",
 ];
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

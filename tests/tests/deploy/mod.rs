@@ -11,13 +11,14 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use omni_tests::workspace;
 
 /// Every user of the shipped policy with its test password.
-pub const USERS: [(&str, &str); 6] = [
+pub const USERS: [(&str, &str); 7] = [
     ("bridge", "bridge-pw-1"),
     ("planner", "planner-pw-2"),
     ("controller", "controller-pw-3"),
     ("estimator", "estimator-pw-4"),
     ("operator", "operator-pw-5"),
     ("viewer", "viewer-pw-6"),
+    ("detector", "detector-pw-8"),
 ];
 
 /// In the test dictionary but in no subject of the policy: may connect, may do nothing.
