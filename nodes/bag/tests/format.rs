@@ -47,6 +47,10 @@ fn schemas_are_draft07_without_refs() {
     }
     let pose = json_schema_for("omni.PoseEstimate").unwrap();
     assert_eq!(pose["properties"]["pose"]["properties"]["x"]["type"], "number");
+    let seen = json_schema_for("omni.LandmarkDetections").unwrap();
+    let detections = &seen["properties"]["detections"];
+    assert_eq!(detections["maxItems"], 64, "{detections}");
+    assert_eq!(detections["items"]["properties"]["range_m"]["type"], "number", "{detections}");
     assert!(json_schema_for("omni.Nope").is_none());
 }
 
@@ -76,6 +80,20 @@ fn json_round_trip_gives_the_exact_wire_bytes() {
             updates_per_s: 49.5,
             refused: 2,
             last_refusal: None,
+        }
+        .into(),
+        omni_protocol::LandmarkDetections {
+            header: Header::new(9, 1_100_000_000),
+            capture_stamp_ns: 1_000_000_000,
+            detections: vec![omni_protocol::Detection {
+                id: 300,
+                range_m: 1.25,
+                bearing_rad: -0.1,
+                yaw_rad: 3.0,
+                sigma_range_m: 0.035,
+                sigma_bearing_rad: 0.0175,
+                sigma_yaw_rad: 0.0,
+            }],
         }
         .into(),
     ];

@@ -267,4 +267,29 @@ mod tests {
         assert_eq!(human(&msg), "seq=7 vx=0.5000 vy=-0.2500 wz=1.0000");
         assert_eq!(hex(&[0, 255, 16], 2), "00ff...");
     }
+
+    #[test]
+    fn detections_read_as_ids_ranges_and_bearings() {
+        use omni_protocol::{Detection, Header, LandmarkDetections};
+        let d = Detection {
+            id: 4,
+            range_m: 1.25,
+            bearing_rad: -0.5,
+            yaw_rad: 3.0,
+            sigma_range_m: 0.0,
+            sigma_bearing_rad: 0.0,
+            sigma_yaw_rad: 0.0,
+        };
+        let msg: AnyMessage = LandmarkDetections {
+            header: Header::new(3, 9),
+            capture_stamp_ns: 7,
+            detections: vec![d, Detection { id: 5, ..d }],
+        }
+        .into();
+        assert_eq!(
+            human(&msg),
+            "seq=3 capture_stamp_ns=7 [id 4 range=1.250 bearing=-0.5000 (-28.6°), \
+             id 5 range=1.250 bearing=-0.5000 (-28.6°)]"
+        );
+    }
 }
