@@ -48,6 +48,17 @@ pub struct Measurement {
     pub sigma: [f64; 3],
 }
 
+impl From<&omni_protocol::Detection> for Measurement {
+    /// A detection off `sense/landmarks` (WIRE.md: the same quantities, the same frames).
+    fn from(d: &omni_protocol::Detection) -> Self {
+        Measurement {
+            id: d.id,
+            obs: Observation { range_m: d.range_m, bearing_rad: d.bearing_rad, yaw_rad: d.yaw_rad },
+            sigma: [d.sigma_range_m, d.sigma_bearing_rad, d.sigma_yaw_rad],
+        }
+    }
+}
+
 /// What became of a detection.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Verdict {

@@ -17,13 +17,44 @@
 //!
 //! A [`CourseTracker`] watches the goals and statuses and scores each waypoint visit, as it
 //! does for `omni demo` across processes.
+//!
+//! With landmarks ([`Localization`]), the simulator's camera looks from the true pose at `t`
+//! at the start of each tick (after step 1), and every frame whose latency has passed is fused
+//! by the estimator's EKF at its capture time before the controller sees the pose: the same
+//! order as across processes, where `sense/landmarks` and `state/wheels` reach the estimator
+//! independently.
 
 use omni_controller::{Controller, ControllerParams};
-use omni_estimator::Estimator;
+use omni_estimator::{EkfConfig, Estimator, LandmarkCounts, Measurement, SlamConfig};
+use omni_landmarks::LandmarkMap;
 use omni_mecanum::RobotConfig;
 use omni_planner::{Course, CourseTracker, Planner};
 use omni_protocol::{GoalStatus, Pose2, Twist2};
-use omni_simulator::{PlantConfig, SimulatorCore};
+use omni_simulator::{PlantConfig, SimCamera, SimulatorCore};
+
+/// How the estimator knows where the robot is.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub enum Localization {
+    /// The wheels alone (the seed's open loop).
+    #[default]
+    DeadReckoning,
+    /// An EKF: the wheels, and the camera's detections of the landmarks of this map, whose
+    /// poses it knows.
+    Map(LandmarkMap),
+    /// EKF-SLAM: the camera sees the landmarks of this map (the truth on the walls); the
+    /// estimator starts with none and maps them as it sees them.
+    Slam { walls: LandmarkMap, slam: SlamConfig },
+}
+
+impl Localization {
+    /// The landmarks really there, if any.
+    pub fn walls(&self) -> Option<&LandmarkMap> {
+        match self {
+            Localization::DeadReckoning => None,
+            Localization::Map(map) | Localization::Slam { walls: map, .. } => Some(map),
+        }
+    }
+}
 
 /// Everything a run needs.
 #[derive(Debug, Clone)]
@@ -36,6 +67,9 @@ pub struct Setup {
     pub dt_s: f64,
     /// Where the robot starts (estimate and truth).
     pub initial: Pose2,
+    pub localization: Localization,
+    /// The EKF's numbers (used with landmarks; without, the pose is dead reckoning's).
+    pub ekf: EkfConfig,
 }
 
 /// One tick, for a trajectory.
@@ -71,6 +105,21 @@ pub struct Outcome {
     /// Twists the safety gate refused (non-finite or beyond the robot's sanity bound); `None`
     /// where nobody reports it (`omni demo`: the simulator process does not publish it yet).
     pub refused: Option<u64>,
+    /// With landmarks: each landmark on the walls, and what the estimator made of it.
+    pub landmarks: Vec<LandmarkResult>,
+    /// With landmarks: what the detections came to.
+    pub detections: Option<LandmarkCounts>,
+}
+
+/// One landmark on the walls at the end of a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LandmarkResult {
+    pub id: u32,
+    /// Where the estimator has it, metres (the map's position when localizing against a map;
+    /// SLAM's estimate, `None` if never mapped).
+    pub estimate: Option<[f64; 2]>,
+    /// Where it really is, metres.
+    pub truth: [f64; 2],
 }
 
 /// The stack, wired.
@@ -86,6 +135,8 @@ pub struct Lockstep {
     last_status: Option<GoalStatus>,
     tracker: CourseTracker,
     refused: u64,
+    /// A frame's detections as the estimator takes them (reused: a tick allocates nothing).
+    measurements: Vec<Measurement>,
 }
 
 /// Waypoint records reserved up front (more are pushed as needed: once per waypoint, not per
@@ -97,18 +148,33 @@ impl Lockstep {
         let planner = Planner::new(&setup.course);
         let reserve = planner.total_goals().unwrap_or(RESERVE_WAYPOINTS).min(RESERVE_WAYPOINTS);
         let tracker = CourseTracker::with_capacity(&setup.course, reserve as usize);
+        let mut sim = SimulatorCore::new(&setup.robot, &setup.plant, setup.initial);
+        let mut estimator = Estimator::new(setup.robot.geometry, setup.initial)
+            .with_max_interval_s(Estimator::DEFAULT_MAX_INTERVAL_S.max(2.0 * setup.dt_s));
+        if let Some(walls) = setup.localization.walls() {
+            let camera = SimCamera::for_robot(&setup.robot, &setup.plant, walls);
+            // The estimator believes robot.toml's mounting, which is where the simulated camera
+            // sits: the camera's own calibration is not what these runs measure.
+            let mount = camera.mount();
+            sim = sim.with_camera(camera);
+            estimator = estimator.with_ekf(setup.ekf);
+            estimator = match &setup.localization {
+                Localization::Slam { slam, .. } => estimator.with_slam(*slam, mount),
+                _ => estimator.with_landmarks(walls, mount),
+            };
+        }
         Self {
             planner,
             controller: Controller::new(setup.controller),
-            sim: SimulatorCore::new(&setup.robot, &setup.plant, setup.initial),
-            estimator: Estimator::new(setup.robot.geometry, setup.initial)
-                .with_max_interval_s(Estimator::DEFAULT_MAX_INTERVAL_S.max(2.0 * setup.dt_s)),
+            sim,
+            estimator,
             dt_s: setup.dt_s,
             tick: 0,
             truth: setup.initial,
             last_status: None,
             tracker,
             refused: 0,
+            measurements: Vec::with_capacity(omni_protocol::MAX_DETECTIONS),
         }
     }
 
@@ -134,7 +200,16 @@ impl Lockstep {
     /// Runs one tick; `None` (and nothing runs) once the course is done.
     pub fn tick(&mut self) -> Option<StepRow> {
         let t = self.tick as f64 * self.dt_s;
-        let estimate = self.estimator.advance_to(t);
+        let mut estimate = self.estimator.advance_to(t);
+        // The camera looks from the truth at `t`; what is due is fused where it was captured.
+        while let Some(frame) = self.sim.look(t) {
+            self.measurements.clear();
+            self.measurements.extend(frame.detections.iter().map(Measurement::from));
+            estimate = self.estimator.on_landmarks(frame.capture_s, &self.measurements);
+            if let Some(camera) = self.sim.camera_mut() {
+                camera.recycle(frame);
+            }
+        }
         self.controller.on_pose(&estimate, t);
         if let Some(status) = self.last_status {
             self.planner.on_status(&status, t);
@@ -178,7 +253,18 @@ impl Lockstep {
 
     /// Runs until the course is done or `max_steps` ticks have run, handing every tick to
     /// `on_step`.
-    pub fn run(mut self, max_steps: u64, mut on_step: impl FnMut(&StepRow)) -> Outcome {
+    pub fn run(self, max_steps: u64, on_step: impl FnMut(&StepRow)) -> Outcome {
+        self.run_then(max_steps, |_| {}, on_step)
+    }
+
+    /// [`Lockstep::run`], handing the stack to `at_end` after the last tick (for what the
+    /// outcome does not carry: the SLAM map).
+    pub fn run_then(
+        mut self,
+        max_steps: u64,
+        at_end: impl FnOnce(&mut Lockstep),
+        mut on_step: impl FnMut(&StepRow),
+    ) -> Outcome {
         let mut completed = false;
         while self.tick < max_steps {
             match self.tick() {
@@ -190,8 +276,13 @@ impl Lockstep {
             }
         }
         let end_s = self.tick as f64 * self.dt_s;
+        let final_estimate = self.estimator.advance_to(end_s).pose;
+        let (landmarks, detections) = self.landmark_results();
+        at_end(&mut self);
         Outcome {
-            final_estimate: self.estimator.advance_to(end_s).pose,
+            final_estimate,
+            landmarks,
+            detections,
             final_truth: self.truth,
             steps: self.tick,
             sim_time_s: end_s,
@@ -199,5 +290,32 @@ impl Lockstep {
             refused: Some(self.refused),
             waypoints: self.tracker.into_results(),
         }
+    }
+
+    /// The landmarks on the walls against the estimator's, and the detection counts.
+    fn landmark_results(&mut self) -> (Vec<LandmarkResult>, Option<LandmarkCounts>) {
+        let Some(walls) = self.sim.camera().map(|c| c.landmarks().to_vec()) else {
+            return (Vec::new(), None);
+        };
+        let mapped: Option<Vec<_>> = self.estimator.slam_mut().map(|slam| {
+            slam.flush();
+            slam.landmarks().collect()
+        });
+        let results = walls
+            .iter()
+            .map(|w| {
+                let estimate = match &mapped {
+                    Some(m) => m.iter().find(|l| l.id == w.id).map(|l| [l.x_m, l.y_m]),
+                    None => Some([w.x_m, w.y_m]),
+                };
+                LandmarkResult { id: w.id, estimate, truth: [w.x_m, w.y_m] }
+            })
+            .collect();
+        (results, Some(self.estimator.landmark_counts()))
+    }
+
+    /// The estimator (its counts, its SLAM map).
+    pub fn estimator_mut(&mut self) -> &mut Estimator {
+        &mut self.estimator
     }
 }

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use omni_lockstep::{Lockstep, Outcome, Setup, StepRow};
+use omni_lockstep::{Localization, Lockstep, Outcome, Setup, StepRow};
 use omni_mecanum::config::load;
 use omni_mecanum::{RobotConfig, wrap_angle};
 use omni_protocol::{GoalState, Pose2};
@@ -24,6 +24,8 @@ fn setup(controller: &str, course: &str, plant: &str) -> Setup {
         course: load(&c.join("courses").join(course)).unwrap(),
         plant: load(&c.join("plants").join(plant)).unwrap(),
         initial: Pose2::default(),
+        localization: Localization::DeadReckoning,
+        ekf: Default::default(),
     }
 }
 

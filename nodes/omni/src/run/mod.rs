@@ -20,4 +20,15 @@ pub struct StackFiles {
     /// configs/plants/ideal.toml].
     #[arg(long, value_name = "FILE")]
     pub plant: Option<PathBuf>,
+    /// Landmarks on the walls (configs/maps/*.toml): the simulated camera sees them and the
+    /// estimator's EKF localizes against them (closed loop).
+    #[arg(long, value_name = "FILE")]
+    pub map: Option<PathBuf>,
+    /// EKF-SLAM: the estimator starts with no map and builds it (the camera sees `--map`'s
+    /// landmarks).
+    #[arg(long, requires = "map")]
+    pub slam: bool,
+    /// The plant's noise seed (the camera's too) [default: the plant file's `seed`].
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
 }

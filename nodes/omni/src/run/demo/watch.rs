@@ -124,6 +124,8 @@ impl Watch {
             completed: self.done(),
             // Not known across processes: printed nowhere rather than as a made-up 0.
             refused: None,
+            landmarks: Vec::new(),
+            detections: None,
         }
     }
 }

@@ -26,7 +26,9 @@ use crate::BadInput;
 use crate::configs::{self, load_with_origin};
 use crate::plot::{self, TrajectoryPlot, TrajectorySample};
 use crate::run::StackFiles;
-use omni_lockstep::{Lockstep, Outcome, Setup};
+use omni_estimator::{EkfConfig, SlamConfig};
+use omni_landmarks::LandmarkMap;
+use omni_lockstep::{Localization, Lockstep, Outcome, Setup};
 use trajectory::{TrajectoryRow, trajectory_writer};
 
 /// Simulated seconds allowed per goal before a run is declared stuck.
@@ -58,6 +60,9 @@ pub struct Args {
     /// Give up after this many simulated seconds [default: 120 s per goal].
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub max_time: Option<f64>,
+    /// With `--slam`: write the map built to this file (it loads with `--map`).
+    #[arg(long, value_name = "FILE.toml", requires = "slam")]
+    pub write_map: Option<PathBuf>,
 }
 
 fn bad(msg: String) -> anyhow::Error {
@@ -82,8 +87,12 @@ pub fn prepare(args: &Args) -> anyhow::Result<Prepared> {
         load_with_origin(args.files.controller.as_deref(), configs::CONTROLLER)?;
     let (robot, robot_origin): (RobotConfig, _) =
         load_with_origin(args.robot_config.as_deref(), configs::ROBOT)?;
-    let (plant, plant_origin): (PlantConfig, _) =
+    let (mut plant, plant_origin): (PlantConfig, _) =
         load_with_origin(args.files.plant.as_deref(), configs::PLANT)?;
+    if let Some(seed) = args.files.seed {
+        plant.seed = seed;
+    }
+    let localization = localization(&args.files)?;
 
     if let Some(dt) = args.dt {
         if !(dt.is_finite() && dt > 0.0 && dt <= 1.0) {
@@ -124,11 +133,37 @@ pub fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     };
     let max_steps = (max_time_s / dt_s).ceil().min(u64::MAX as f64) as u64;
     Ok(Prepared {
-        setup: Setup { robot, controller, course, plant, dt_s, initial: Pose2::default() },
+        setup: Setup {
+            robot,
+            controller,
+            course,
+            plant,
+            dt_s,
+            initial: Pose2::default(),
+            localization,
+            ekf: EkfConfig::default(),
+        },
         max_steps,
         course_origin,
         controller_origin,
         plant_origin,
+    })
+}
+
+/// What `--map` and `--slam` ask for.
+pub fn localization(files: &StackFiles) -> anyhow::Result<Localization> {
+    let Some(path) = &files.map else { return Ok(Localization::DeadReckoning) };
+    let map: LandmarkMap = omni_mecanum::config::load(path)?;
+    if map.is_empty() {
+        return Err(bad(format!(
+            "{}: no [[landmark]]: nothing to close the loop on",
+            path.display()
+        )));
+    }
+    Ok(if files.slam {
+        Localization::Slam { walls: map, slam: SlamConfig::default() }
+    } else {
+        Localization::Map(map)
     })
 }
 
@@ -179,22 +214,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     let sim = Lockstep::new(&prepared.setup);
     let waypoints: Vec<Pose2> = sim.planner().goals().iter().map(|(p, _)| *p).collect();
+    let mut slam_map = None;
     let started = Instant::now();
-    let outcome = sim.run(prepared.max_steps, |row| {
-        if let Some(w) = csv.as_mut()
-            && csv_error.is_none()
-            && let Err(e) = w.serialize(TrajectoryRow::from(row))
-        {
-            csv_error = Some(e);
-        }
-        if want_plot {
-            samples.push(TrajectorySample {
-                t_s: row.t_s,
-                estimate: row.estimate,
-                truth: Some(row.truth),
-            });
-        }
-    });
+    let outcome = sim.run_then(
+        prepared.max_steps,
+        |sim| {
+            slam_map = sim.estimator_mut().slam_mut().map(|s| s.map());
+        },
+        |row| {
+            if let Some(w) = csv.as_mut()
+                && csv_error.is_none()
+                && let Err(e) = w.serialize(TrajectoryRow::from(row))
+            {
+                csv_error = Some(e);
+            }
+            if want_plot {
+                samples.push(TrajectorySample {
+                    t_s: row.t_s,
+                    estimate: row.estimate,
+                    truth: Some(row.truth),
+                });
+            }
+        },
+    );
     let wall_time_s = started.elapsed().as_secs_f64();
 
     if let (Some(path), Some(w)) = (&args.trajectory, csv.as_mut()) {
@@ -213,6 +255,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         plot::write_trajectory(path, &TrajectoryPlot { title, samples, waypoints })?;
     }
 
+    if let (Some(path), Some(map)) = (&args.write_map, &slam_map) {
+        std::fs::write(path, map.to_toml())
+            .map_err(|e| bad(format!("{}: cannot write the map: {e}", path.display())))?;
+    }
     if args.json {
         print_json(&outcome, wall_time_s, Counts::Ticks)?;
     } else {
@@ -255,6 +301,17 @@ pub fn print_json(outcome: &Outcome, wall_time_s: f64, counts: Counts) -> anyhow
         "sim_time_s": outcome.sim_time_s,
         "wall_time_s": wall_time_s,
     });
+    let mut summary = summary;
+    if let Some(d) = outcome.detections {
+        let landmarks: Vec<serde_json::Value> = outcome
+            .landmarks
+            .iter()
+            .map(|l| serde_json::json!({ "id": l.id, "estimate": l.estimate, "truth": l.truth }))
+            .collect();
+        summary["landmarks"] = landmarks.into();
+        summary["detections_used"] = d.used.into();
+        summary["detections_rejected"] = (d.rejected + d.unknown + d.too_late).into();
+    }
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     serde_json::to_writer(&mut out, &summary)?;
