@@ -75,7 +75,9 @@ impl Slam {
             slam,
             mount,
             lag_s: slam.lag_s.max(0.0),
-            head: committed.clone(),
+            // Built, not cloned: a clone's lists have no spare capacity, and the head is
+            // copied into on every detection (that must not allocate).
+            head: Joint::new(cfg, slam, mount, initial),
             committed,
             committed_s: None,
             pending: Ring::with_capacity(PENDING_INTERVALS),

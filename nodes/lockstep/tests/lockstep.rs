@@ -354,9 +354,27 @@ static ALLOC: CountingAlloc = CountingAlloc;
 
 #[test]
 fn a_tick_allocates_nothing() {
-    for plant in ["ideal.toml", "realistic.toml"] {
-        let mut s = setup("default.toml", "seed-sim.toml", plant);
-        s.course.loops = 10;
+    let map: omni_landmarks::LandmarkMap = load(&configs().join("maps/closed-loop.toml")).unwrap();
+    let runs = [
+        ("ideal.toml", "seed-sim.toml", Localization::DeadReckoning),
+        ("realistic.toml", "seed-sim.toml", Localization::DeadReckoning),
+        ("realistic.toml", "closed-loop.toml", Localization::Map(map.clone())),
+        (
+            "realistic.toml",
+            "closed-loop.toml",
+            Localization::Slam { walls: map, slam: Default::default() },
+        ),
+    ];
+    for (plant, course, localization) in runs {
+        let kind = match &localization {
+            Localization::DeadReckoning => "dead reckoning",
+            Localization::Map(_) => "map",
+            Localization::Slam { .. } => "slam",
+        };
+        let mut s = setup("default.toml", course, plant);
+        s.localization = localization;
+        // SLAM's joint covariance is 99 x 99 (32 landmarks): two loops keep a debug run short.
+        s.course.loops = if kind == "slam" { 2 } else { 10 };
         let mut sim = Lockstep::new(&s);
         COUNTING.with(|c| c.set(true));
         let mut ticks = 0;
@@ -364,8 +382,12 @@ fn a_tick_allocates_nothing() {
             ticks += 1;
         }
         COUNTING.with(|c| c.set(false));
-        assert!(ticks > 5000);
-        assert_eq!(ALLOCATIONS.with(|n| n.get()), 0, "{plant}: allocations in {ticks} ticks");
+        assert!(ticks > 50 * u64::from(s.course.loops), "{kind}: {ticks} ticks");
+        assert_eq!(
+            ALLOCATIONS.with(|n| n.get()),
+            0,
+            "{plant} {course} {kind}: allocations in {ticks} ticks"
+        );
         // One sender, every interval accounted: nothing re-baselined, no gap.
         let e = sim.estimator();
         assert_eq!(

@@ -12,7 +12,7 @@ use std::collections::VecDeque;
 use omni_landmarks::{CameraMount, Landmark, LandmarkMap, Observation, incidence_rad, observe};
 use omni_mecanum::config::Invalid;
 use omni_mecanum::{RobotConfig, wrap_angle};
-use omni_protocol::{Detection, Pose2};
+use omni_protocol::{Detection, MAX_DETECTIONS, Pose2};
 use serde::{Deserialize, Serialize};
 
 use crate::{PlantConfig, Rng};
@@ -134,6 +134,9 @@ pub struct Frame {
     pub detections: Vec<Detection>,
 }
 
+/// Detection lists kept for reuse at most (and frames in flight made room for).
+const SPARE_MAX: usize = 16;
+
 /// Slack on the schedule, seconds: a tick that lands a rounding error short of a capture or a
 /// delivery still takes it (steps of 0.02 s add up to 0.1 only approximately).
 const EPS_S: f64 = 1e-9;
@@ -188,6 +191,10 @@ impl SimCamera {
         config: PlantCamera,
         seed: u64,
     ) -> Self {
+        // Every list a run has in flight at once (the frames waiting out the latency, and the
+        // one being delivered), made now: a tick allocates nothing, not even at the start.
+        let in_flight = ((config.latency_s * config.rate_hz).ceil() as usize + 2).min(SPARE_MAX);
+        let spare = (0..in_flight).map(|_| Vec::with_capacity(MAX_DETECTIONS)).collect();
         Self {
             landmarks: map.landmarks().collect(),
             field: Field {
@@ -200,8 +207,8 @@ impl SimCamera {
             config,
             rng: Rng::new(seed ^ Self::SEED_SALT),
             schedule: None,
-            pending: VecDeque::with_capacity(16),
-            spare: Vec::new(),
+            pending: VecDeque::with_capacity(SPARE_MAX),
+            spare,
         }
     }
 
@@ -322,7 +329,7 @@ impl SimCamera {
 
     /// Hands a delivered frame's list back for reuse.
     pub fn recycle(&mut self, frame: Frame) {
-        if self.spare.len() < 16 {
+        if self.spare.len() < SPARE_MAX {
             self.spare.push(frame.detections);
         }
     }
