@@ -171,14 +171,20 @@ async fn reset_starts_at_the_origin_or_at_the_pose_given() {
         (&["--reset=0.5,-0.25,1"][..], Pose2::new(0.5, -0.25, 1.0), "(0.5000, -0.2500, 57.30 deg)"),
     ] {
         stack.proc("estimator").unwrap().kill9();
-        while all.try_recv().is_some() {}
         let restarted = stack.node("estimator", args);
-        let first = tokio::time::timeout(Duration::from_secs(10), all.recv())
-            .await
-            .expect("a pose from the restarted estimator")
-            .expect("the session is open")
-            .msg;
-        assert!(restarted.log().contains(line), "{}", restarted.log());
+        // The new estimator's first pose is its publisher's number 0: poses the killed one
+        // published before it died may still be on their way on a loaded machine.
+        let first = tokio::time::timeout(Duration::from_secs(10), async {
+            loop {
+                let p = all.recv().await.expect("the session is open").msg;
+                if p.header.seq == 0 {
+                    return p;
+                }
+            }
+        })
+        .await
+        .expect("a pose from the restarted estimator");
+        until("the start line", Duration::from_secs(5), || restarted.log().contains(line)).await;
         assert!(!restarted.log().contains("resuming from"));
         // At most one wheel sample of motion from where it was told to start.
         let (xy, th) = off(first.pose, at);
