@@ -12,7 +12,7 @@ use std::collections::VecDeque;
 use omni_landmarks::{CameraMount, Landmark, LandmarkMap, Observation, incidence_rad, observe};
 use omni_mecanum::config::Invalid;
 use omni_mecanum::{RobotConfig, wrap_angle};
-use omni_protocol::{Detection, Pose2};
+use omni_protocol::{Detection, MAX_DETECTIONS, Pose2};
 use serde::{Deserialize, Serialize};
 
 use crate::{PlantConfig, Rng};
@@ -250,10 +250,13 @@ impl SimCamera {
         if self.next_capture_s().is_some_and(|next| t_s < next - EPS_S) {
             return false;
         }
-        // On schedule (counted from its origin, so rounding does not add up over a long run);
-        // after a stall longer than a period, from now: no burst of catch-up images.
-        self.schedule = match self.schedule {
-            Some((origin_s, n)) if origin_s + (n + 1) as f64 / self.config.rate_hz > t_s => {
+        // On schedule (counted from its origin, so rounding does not add up over a long run),
+        // like a camera's frame clock; a tick more than half a period late starts the schedule
+        // again from now, so two images are never closer than half a period (no catch-up burst
+        // after a stall).
+        let half_period_s = 0.5 / self.config.rate_hz;
+        self.schedule = match (self.schedule, self.next_capture_s()) {
+            (Some((origin_s, n)), Some(next)) if t_s - next <= half_period_s => {
                 Some((origin_s, n + 1))
             }
             _ => Some((t_s, 1)),
@@ -262,6 +265,9 @@ impl SimCamera {
         detections.clear();
         let Self { landmarks, field, config: c, rng, .. } = self;
         for (i, landmark) in landmarks.iter().enumerate() {
+            if detections.len() == MAX_DETECTIONS {
+                break; // all one message may carry (a real detector's frame has a limit too)
+            }
             let Some(obs) = field.sees(truth, landmark) else {
                 continue;
             };

@@ -129,6 +129,15 @@ fn images_come_at_the_rate_and_arrive_after_the_latency() {
     assert_eq!(frames.len(), 16);
     assert!(frames.iter().all(|(t, f)| (t - f.capture_s - 0.5).abs() < 1e-6));
     assert!(cam.next_event_s().is_some_and(|t| t > 2.0 && t <= 2.1 + EPS));
+    // A tick 40 ms late: the next image still on schedule; 60 ms late (over half a period):
+    // the schedule starts again from then, never two images closer than half a period.
+    let mut cam = camera(&ahead, PlantCamera { latency_s: 0.0, ..PlantCamera::PERFECT }, 0);
+    assert!(cam.capture(0.0, Pose2::default()));
+    assert!(cam.capture(0.14, Pose2::default()));
+    assert!(!cam.capture(0.19, Pose2::default()) && cam.capture(0.2, Pose2::default()));
+    assert!(cam.capture(0.36, Pose2::default()));
+    assert!(!cam.capture(0.4, Pose2::default()) && !cam.capture(0.45, Pose2::default()));
+    assert!(cam.capture(0.46, Pose2::default()));
     // A stall of a second: one image when it ends, then on schedule again (no burst).
     let mut cam = camera(&ahead, PlantCamera { latency_s: 0.0, ..PlantCamera::PERFECT }, 0);
     assert!(cam.capture(0.0, Pose2::default()));
@@ -229,6 +238,18 @@ fn dropouts_and_wrong_ids_come_at_their_rates() {
     let as_2 = wrong.iter().filter(|d| true_id(d) == 1 && d.id == 2).count() as f64;
     let as_3 = wrong.iter().filter(|d| true_id(d) == 1 && d.id == 3).count() as f64;
     assert!((as_2 / (as_2 + as_3) - 0.5).abs() < 0.08, "{as_2} vs {as_3}");
+    // A crowd of 100 tags in view: the first 64, all one message may carry.
+    let crowd: Vec<Landmark> =
+        (0..100).map(|i| tag(i, 1.0 + 0.01 * f64::from(i), 0.0, PI)).collect();
+    let mut cam = camera(&crowd, PlantCamera::PERFECT, 3);
+    let frame = cam.step(0.1, Pose2::default()).unwrap_or_else(|| cam.due(0.2).unwrap());
+    assert_eq!(frame.detections.len(), omni_protocol::MAX_DETECTIONS);
+    assert!(frame.detections.iter().enumerate().all(|(i, d)| d.id == i as u32));
+    // A list handed back is reused for the next image.
+    let capacity = frame.detections.capacity();
+    cam.recycle(frame);
+    assert!(cam.capture(0.2, Pose2::default()));
+    assert_eq!(cam.due(0.3).unwrap().detections.capacity(), capacity);
     // A map of one tag has no other id to give.
     let mut cam = camera(&map[..1], PlantCamera { outlier: 1.0, ..PlantCamera::PERFECT }, 3);
     assert!(detections(&run(&mut cam, Pose2::default(), 0.1, 10.0)).iter().all(|d| d.id == 1));
