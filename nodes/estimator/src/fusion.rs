@@ -97,6 +97,11 @@ impl Fusion {
         Self { mount: self.mount, landmarks: self.landmarks, ..Fusion::new(cfg, self.belief.mean) }
     }
 
+    /// Whether it has a map to localize against.
+    pub fn has_landmarks(&self) -> bool {
+        !self.landmarks.is_empty()
+    }
+
     pub fn config(&self) -> &EkfConfig {
         &self.cfg
     }

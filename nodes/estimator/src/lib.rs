@@ -144,6 +144,12 @@ impl Estimator {
     /// wheel state (when the pose carries it) as the baseline, and the wheel states up to that
     /// stamp not integrated again.
     pub fn resume_from(mut self, last: &PoseEstimate, stamp_s: f64) -> Self {
+        self.resume(last, stamp_s);
+        self
+    }
+
+    /// [`Estimator::resume_from`], in place.
+    pub fn resume(&mut self, last: &PoseEstimate, stamp_s: f64) {
         let at = stamp_s.is_finite().then_some(stamp_s);
         self.filter.reset(last.pose, Belief::cov_from_upper(last.covariance), at);
         self.gaps.restore(last.gaps, last.last_gap_s);
@@ -157,7 +163,6 @@ impl Estimator {
             self.body = self.geometry.forward(mark.omega);
             self.resume_marked = true;
         }
-        self
     }
 
     /// Whether a wheel state stamped `stamp_s` is already in the pose resumed from (the cache's

@@ -49,6 +49,14 @@ impl Estimator {
         self.estimate()
     }
 
+    /// Whether detections mean anything to it: a map to localize against, or SLAM.
+    pub fn uses_landmarks(&self) -> bool {
+        match &self.filter {
+            Filter::Localize(f) => f.has_landmarks(),
+            Filter::Slam(_) => true,
+        }
+    }
+
     /// What detections came to: used, rejected by the gate, unknown ids (SLAM: waiting for
     /// confirmation), too late.
     pub fn landmark_counts(&self) -> LandmarkCounts {

@@ -2,17 +2,22 @@
 //! says), then every `state/wheels` sample in order (an advanced subscription: what a router
 //! restart or a cut link lost comes back from the publisher's cache; what cannot is a gap,
 //! logged) and a `state/pose` for each (an advanced publisher, stamped with the wheel state's
-//! stamp, so a restarted estimator knows where to pick up).
+//! stamp, so a restarted estimator knows where to pick up). With a map or SLAM, each frame of
+//! `sense/landmarks` is fused at its capture time and a corrected pose published at once.
+//!
+//! A detection's `capture_stamp_ns` must be on the clock of the wheel states' stamps: on the
+//! robot both are its wall clock (the bridge and the detector run there), in simulation both
+//! are the simulator's.
 
 use std::time::Duration;
 
 use anyhow::Result;
 use omni_protocol::codec::Message as _;
-use omni_protocol::{Pose2, PoseEstimate, WheelState};
+use omni_protocol::{LandmarkDetections, Pose2, PoseEstimate, WheelState};
 use omni_runtime::{Delivery, History, Node, Recovery};
 use tracing::{info, warn};
 
-use crate::Estimator;
+use crate::{Estimator, Measurement};
 
 /// Where the estimator starts.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,16 +44,15 @@ fn show(p: Pose2) -> String {
 }
 
 /// Picks the start, then integrates until a stop signal.
-pub async fn run(node: &Node, estimator: Estimator, start: Start) -> Result<()> {
+pub async fn run(node: &Node, estimator: &mut Estimator, start: Start) -> Result<()> {
     // Subscribed before anything else: a fresh or reset estimator integrates every wheel state
     // from its liveliness token on (whoever waits for it may publish at once), none before.
     let live = node.advanced_subscriber::<WheelState>(History::None).await?;
-    let (mut estimator, mut wheels) = match start {
+    let mut wheels = match start {
         Start::Reset(pose) => {
             info!("--reset: starting at {} on purpose", show(pose));
-            let mut e = estimator;
-            e.reset(pose);
-            (e, live)
+            estimator.reset(pose);
+            live
         }
         Start::Resume { deadline, fallback } => {
             match node.last_cached::<PoseEstimate>(deadline).await? {
@@ -69,18 +73,23 @@ pub async fn run(node: &Node, estimator: Estimator, start: Start) -> Result<()> 
                     let depth = Recovery::of(WheelState::TOPIC).map_or(1, |r| r.cache_samples());
                     let wheels = node.advanced_subscriber(History::Last(depth)).await?;
                     drop(live);
-                    (estimator.resume_from(&last.msg, seconds(stamp_ns)), wheels)
+                    estimator.resume(&last.msg, seconds(stamp_ns));
+                    wheels
                 }
                 None => {
                     info!("no pose published before: starting at {}", show(fallback));
-                    let mut e = estimator;
-                    e.reset(fallback);
-                    (e, live)
+                    estimator.reset(fallback);
+                    live
                 }
             }
         }
     };
     let poses = node.advanced_publisher::<PoseEstimate>().await?;
+    let mut detections = node.subscriber::<LandmarkDetections>().await?;
+    let mut measurements: Vec<Measurement> = Vec::with_capacity(omni_protocol::MAX_DETECTIONS);
+    // The stamp of the newest wheel state integrated: a corrected pose is stamped with it too.
+    let mut last_stamp_ns: Option<u64> = None;
+    let mut told_ignored = false;
     let shutdown = omni_runtime::shutdown_signal();
     tokio::pin!(shutdown);
     let (mut rebaselines, mut gaps) = (estimator.rebaselines(), estimator.gaps().count());
@@ -88,6 +97,25 @@ pub async fn run(node: &Node, estimator: Estimator, start: Start) -> Result<()> 
         let delivery = tokio::select! {
             _ = &mut shutdown => return Ok(()),
             d = wheels.recv() => match d { Some(d) => d, None => return Ok(()) },
+            frame = detections.recv() => {
+                let Some(frame) = frame else { return Ok(()) };
+                if !estimator.uses_landmarks() {
+                    if !told_ignored {
+                        warn!("detections on sense/landmarks, but no --map or --slam: ignored");
+                        told_ignored = true;
+                    }
+                    continue;
+                }
+                let (Some(stamp_ns), false) = (last_stamp_ns, frame.msg.detections.is_empty())
+                else {
+                    continue;
+                };
+                measurements.clear();
+                measurements.extend(frame.msg.detections.iter().map(Measurement::from));
+                let pose = estimator.on_landmarks(seconds(frame.msg.capture_stamp_ns), &measurements);
+                poses.put_stamped(pose, stamp_ns).await?;
+                continue;
+            }
         };
         let sample = match delivery {
             Delivery::Sample(s) => s,
@@ -135,6 +163,7 @@ pub async fn run(node: &Node, estimator: Estimator, start: Start) -> Result<()> 
                 "wheel state interval out of range: re-baselined (sender restarted or samples lost)"
             );
         }
+        last_stamp_ns = Some(stamp_ns);
         poses.put_stamped(pose, stamp_ns).await?;
     }
 }

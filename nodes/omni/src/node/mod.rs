@@ -6,7 +6,7 @@ pub mod motor_bridge;
 
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{Context as _, Result};
 use omni_runtime::{CommonArgs, Node, ZenohArgs};
 use tracing::info;
 
@@ -78,6 +78,17 @@ pub struct EstimatorArgs {
     #[arg(long, value_name = "X,Y,THETA", num_args = 0..=1, require_equals = true,
           default_missing_value = "0,0,0")]
     pub reset: Option<String>,
+    /// Localize against the landmarks of this map (configs/maps/*.toml) with an EKF, fusing
+    /// sense/landmarks; the camera's mounting is robot.toml's [camera].
+    #[arg(long, value_name = "FILE", conflicts_with = "slam")]
+    pub map: Option<PathBuf>,
+    /// EKF-SLAM: map the landmarks as they are first seen (no map at the start).
+    #[arg(long)]
+    pub slam: bool,
+    /// With --slam: write the map built to this file when the estimator stops (it loads with
+    /// --map).
+    #[arg(long, value_name = "FILE.toml", requires = "slam")]
+    pub write_map: Option<PathBuf>,
     #[command(flatten)]
     pub common: CommonArgs,
 }
@@ -92,9 +103,28 @@ pub fn run_estimator(args: EstimatorArgs) -> Result<()> {
         Some(pose) => Start::Reset(configs::parse_pose(pose)?),
         None => Start::Resume { deadline: Start::RESUME_DEADLINE, fallback },
     };
-    let estimator = omni_estimator::Estimator::new(robot.geometry, fallback);
+    let mount = robot.camera.as_ref().map_or(omni_landmarks::CameraMount::CENTRE, Into::into);
+    let mut estimator = omni_estimator::Estimator::new(robot.geometry, fallback);
+    if let Some(path) = &args.map {
+        let map: omni_landmarks::LandmarkMap = omni_mecanum::config::load(path)?;
+        info!("localizing against {} landmarks of {}", map.len(), path.display());
+        estimator = estimator.with_landmarks(&map, mount);
+    } else if args.slam {
+        info!("EKF-SLAM: mapping the landmarks as they are first seen");
+        estimator = estimator.with_slam(omni_estimator::SlamConfig::default(), mount);
+    }
+    let write_map = args.write_map.clone();
     serve("estimator", &args.common, |node| async move {
-        omni_estimator::shell::run(&node, estimator, start).await.map(|()| node)
+        let mut estimator = estimator;
+        let result = omni_estimator::shell::run(&node, &mut estimator, start).await;
+        if let (Some(path), Some(slam)) = (&write_map, estimator.slam_mut()) {
+            slam.flush();
+            let map = slam.map();
+            std::fs::write(path, map.to_toml())
+                .with_context(|| format!("writing the map to {}", path.display()))?;
+            info!("wrote {} landmarks to {}", map.len(), path.display());
+        }
+        result.map(|()| node)
     })
 }
 
@@ -119,6 +149,9 @@ pub struct SimulatorArgs {
     /// file's [camera]) sees its tags and publishes sense/landmarks. Without it, no camera.
     #[arg(long, value_name = "FILE")]
     pub map: Option<PathBuf>,
+    /// The plant's noise seed (the camera's too) [default: the plant file's `seed`].
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
     #[command(flatten)]
     pub common: CommonArgs,
 }
@@ -126,7 +159,10 @@ pub struct SimulatorArgs {
 pub fn run_simulator(args: SimulatorArgs) -> Result<()> {
     omni_runtime::logging::init();
     let robot = configs::robot(args.robot_config.as_deref())?;
-    let plant = configs::plant(args.plant.as_deref())?;
+    let mut plant = configs::plant(args.plant.as_deref())?;
+    if let Some(seed) = args.seed {
+        plant.seed = seed;
+    }
     let initial = configs::parse_pose(&args.initial_pose)?;
     if !(args.rate_hz.is_finite() && (1.0..=1000.0).contains(&args.rate_hz)) {
         return Err(BadInput(format!("--rate-hz {}: must be 1..=1000", args.rate_hz)).into());

@@ -103,6 +103,19 @@ pub fn run(args: Args) -> Result<()> {
         file.set_arg("simulator", "--robot-config", &path(p))?;
         file.set_arg("estimator", "--robot-config", &path(p))?;
     }
+    if let Some(p) = &args.files.map {
+        // Load it here too: a bad map is one clear error before any process starts.
+        simulate::localization(&args.files)?;
+        file.set_arg("simulator", "--map", &path(p))?;
+        if args.files.slam {
+            file.set_flag("estimator", "--slam")?;
+        } else {
+            file.set_arg("estimator", "--map", &path(p))?;
+        }
+    }
+    if let Some(seed) = args.files.seed {
+        file.set_arg("simulator", "--seed", &seed.to_string())?;
+    }
     if !args.no_record {
         // The recorder is one more process, started right after the router.
         file.processes.insert(

@@ -122,6 +122,19 @@ impl LaunchFile {
         Ok(())
     }
 
+    /// Adds a flag without a value to process `name`'s arguments, unless it has it.
+    pub fn set_flag(&mut self, name: &str, flag: &str) -> Result<()> {
+        let p = self
+            .processes
+            .iter_mut()
+            .find(|p| p.name == name)
+            .ok_or_else(|| anyhow!("the launch file has no process named {name:?}"))?;
+        if !p.args.iter().any(|a| a == flag) {
+            p.args.push(flag.to_owned());
+        }
+        Ok(())
+    }
+
     /// The subcommands of the processes that are nodes (each declares `alive/<subcommand>`).
     pub fn node_names(&self) -> Vec<String> {
         self.processes
