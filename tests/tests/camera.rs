@@ -99,3 +99,50 @@ async fn the_simulator_publishes_what_its_camera_sees_at_its_rate_and_latency() 
     }
     node.close("done").await;
 }
+
+/// The loop closed across processes: the simulator (realistic plant, its camera seeing the
+/// closed-loop map), the estimator localizing against the same map, the controller and the
+/// planner on the closed-loop course. Dead reckoning ends tens of centimetres from where it was
+/// sent on this plant (BENCHMARKS.md, "Closing the loop"); fused, the truth ends on the goal.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_estimator_fusing_the_camera_brings_the_robot_back_to_its_goal() {
+    let mut stack = Stack::new("closed-loop");
+    stack.node("simulator", &["--map", MAP, "--plant", PLANT]);
+    stack.node("estimator", &["--map", MAP]);
+    stack.node("controller", &[]);
+    let course = "configs/courses/closed-loop.toml";
+    stack.node("planner", &["--course", course, "--wait-for", "simulator,estimator,controller"]);
+    let node = Node::start("watch", &stack.client_args()).await.unwrap();
+    let truth = node.latest_on::<omni_protocol::PoseEstimate>(omni_protocol::Topic::SimTruth);
+    let truth = truth.await.unwrap();
+    let planner = stack.proc("planner").unwrap();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(90);
+    let status = loop {
+        if let Some(status) = planner.wait_exit(Duration::ZERO) {
+            break status;
+        }
+        assert!(tokio::time::Instant::now() < deadline, "the course did not finish");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    assert!(status.success(), "planner: {status}\n{}", planner.log());
+    // At rest on the last goal, the origin.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+    let end = loop {
+        let t = truth.peek().expect("the truth").msg;
+        if t.twist.is_zero() || tokio::time::Instant::now() > deadline {
+            break t.pose;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    let (xy_m, th_rad) = (end.x.hypot(end.y), omni_mecanum::wrap_angle(end.theta).abs());
+    eprintln!(
+        "closed loop across processes: truth {end:?}: {:.2} cm, {:.2} deg",
+        xy_m * 100.0,
+        th_rad.to_degrees()
+    );
+    // The final target (2 cm, 1 deg), with room for the scheduling of a loaded machine.
+    assert!(xy_m < 0.03 && th_rad < 2f64.to_radians(), "the truth ended at {end:?}");
+    let log = stack.proc("estimator").unwrap().log();
+    assert!(log.contains("localizing against 6 landmarks"), "{log}");
+    node.close("test").await;
+}
