@@ -198,3 +198,86 @@ fn a_course_that_cannot_finish_says_so() {
     assert_eq!(v["waypoints"][0]["reached"], false);
     assert_eq!(v["steps"], 20);
 }
+
+/// With a map the JSON adds the landmarks and what the detections came to; closed, the loop
+/// brings the realistic plant's truth back onto the goal, where dead reckoning is far off.
+#[test]
+fn a_map_closes_the_loop_and_the_json_says_what_the_camera_gave() {
+    let base = [
+        "simulate",
+        "--course",
+        "configs/courses/closed-loop.toml",
+        "--plant",
+        "configs/plants/realistic.toml",
+        "--json",
+    ];
+    let open = omni(&base);
+    assert!(open.status.success(), "{}", stderr(&open));
+    let open: serde_json::Value = serde_json::from_str(&stdout(&open)).unwrap();
+    assert!(open.get("landmarks").is_none(), "no map, no landmarks: {open}");
+    let closed = omni(&[&base[..], &["--map", "configs/maps/closed-loop.toml"]].concat());
+    assert!(closed.status.success(), "{}", stderr(&closed));
+    let closed: serde_json::Value = serde_json::from_str(&stdout(&closed)).unwrap();
+    let off = |v: &serde_json::Value| {
+        let t = triple(&v["final"]["truth"]);
+        t[0].hypot(t[1])
+    };
+    assert!(
+        off(&open) > 0.1 && off(&closed) < 0.02,
+        "open {} m, closed {} m",
+        off(&open),
+        off(&closed)
+    );
+    let landmarks = closed["landmarks"].as_array().unwrap();
+    assert_eq!(landmarks.len(), 6);
+    for l in landmarks {
+        assert_eq!(l["estimate"], l["truth"], "a known map: {l}");
+    }
+    assert!(closed["detections_used"].as_u64().unwrap() > 100, "{closed}");
+    assert!(closed["detections_rejected"].as_u64().is_some());
+}
+
+/// `--slam` starts with no map, builds it, and writes it where `--map` loads it from.
+#[test]
+fn slam_builds_a_map_that_loads_with_map() {
+    let dir = scratch("slam");
+    let written = dir.join("built.toml");
+    let out = omni(&[
+        "simulate",
+        "--course",
+        "configs/courses/closed-loop.toml",
+        "--map",
+        "configs/maps/closed-loop.toml",
+        "--slam",
+        "--write-map",
+        written.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    let mut mapped = 0;
+    for l in v["landmarks"].as_array().unwrap() {
+        if let Some(e) = l["estimate"].as_array() {
+            let (t, e) = (l["truth"].as_array().unwrap(), e);
+            let d = (e[0].as_f64().unwrap() - t[0].as_f64().unwrap())
+                .hypot(e[1].as_f64().unwrap() - t[1].as_f64().unwrap());
+            assert!(d < 0.05, "landmark {} mapped {d} m off", l["id"]);
+            mapped += 1;
+        }
+    }
+    assert!(mapped >= 4, "{v}");
+    let again = omni(&[
+        "simulate",
+        "--course",
+        "configs/courses/closed-loop.toml",
+        "--map",
+        written.to_str().unwrap(),
+    ]);
+    assert!(again.status.success(), "the written map loads: {}", stderr(&again));
+    let text = std::fs::read_to_string(&written).unwrap();
+    assert_eq!(text.matches("[[landmark]]").count(), mapped, "{text}");
+    // SLAM in simulation needs the landmarks the camera sees: clap's usage error, exit 2.
+    let out = omni(&["simulate", "--slam"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("--map <FILE>"), "{}", stderr(&out));
+}

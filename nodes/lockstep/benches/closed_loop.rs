@@ -1,0 +1,205 @@
+//! Closing the loop, measured (issue 14's targets): the lockstep on the realistic plant over
+//! many noise seeds, open loop (dead reckoning) against closed loop (the EKF and the camera),
+//! on the closed-loop course and map, on the seed's course in the 10 ft arena, and with the
+//! camera's detections 0.5 s late; then SLAM on the arena square driven twice; then the control
+//! steps per second with a map. Prints markdown tables for BENCHMARKS.md.
+//!
+//!   cargo bench -p omni-lockstep --bench closed_loop      (OMNI_BENCH_SEEDS=20 by default)
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use omni_landmarks::LandmarkMap;
+use omni_lockstep::{Localization, Lockstep, Outcome, Setup};
+use omni_mecanum::config::load;
+use omni_mecanum::wrap_angle;
+use omni_protocol::Pose2;
+use omni_simulator::{PlantCamera, PlantConfig};
+
+fn configs() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs")
+}
+
+fn setup(course: &str, initial: Pose2, localization: Localization, seed: u64) -> Setup {
+    let c = configs();
+    let controller: omni_controller::ControllerParams =
+        load(&c.join("controller/default.toml")).expect("controller");
+    let mut plant: PlantConfig = load(&c.join("plants/realistic.toml")).expect("plant");
+    plant.seed = seed;
+    Setup {
+        robot: load(&c.join("robot.toml")).expect("robot"),
+        dt_s: controller.dt_s,
+        controller,
+        course: load(&c.join("courses").join(course)).expect("course"),
+        plant,
+        initial,
+        localization,
+        ekf: Default::default(),
+    }
+}
+
+fn map(name: &str) -> LandmarkMap {
+    load(&configs().join("maps").join(name)).expect("map")
+}
+
+/// Truth against goal: cm, deg.
+fn err(truth: Pose2, goal: Pose2) -> (f64, f64) {
+    (
+        (truth.x - goal.x).hypot(truth.y - goal.y) * 100.0,
+        wrap_angle(truth.theta - goal.theta).to_degrees().abs(),
+    )
+}
+
+/// One run's worst waypoint (cm, deg, at arrival) and its final truth against the last goal.
+fn score(o: &Outcome) -> ((f64, f64), (f64, f64)) {
+    assert!(o.completed, "the course did not finish");
+    let worst = o.waypoints.iter().skip(1).fold((0.0f64, 0.0f64), |(c, d), w| {
+        let (ec, ed) = err(w.truth, w.goal);
+        (c.max(ec), d.max(ed))
+    });
+    let last = o.waypoints.last().expect("waypoints").goal;
+    (worst, err(o.final_truth, last))
+}
+
+fn p95(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() as f64 * 0.95).ceil() as usize).clamp(1, v.len()) - 1]
+}
+
+fn max(v: &[f64]) -> f64 {
+    v.iter().copied().fold(0.0, f64::max)
+}
+
+/// Open against closed loop over `seeds`, one table row per seed and a summary.
+fn compare(
+    title: &str,
+    course: &str,
+    initial: Pose2,
+    walls: &LandmarkMap,
+    seeds: u64,
+    latency_s: Option<f64>,
+) {
+    println!("\n### {title}\n");
+    println!(
+        "| seed | open: worst waypoint cm / deg | open: final cm / deg | closed: worst waypoint cm / deg | closed: final cm / deg | detections used / rejected |"
+    );
+    println!("|---|---|---|---|---|---|");
+    let (mut ow, mut cw, mut cf, mut cfd) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for seed in 1..=seeds {
+        let open = Lockstep::new(&setup(course, initial, Localization::DeadReckoning, seed))
+            .run(1_000_000, |_| {});
+        let mut s = setup(course, initial, Localization::Map(walls.clone()), seed);
+        if let Some(l) = latency_s {
+            s.plant.camera =
+                Some(PlantCamera { latency_s: l, ..s.plant.camera.unwrap_or_default() });
+        }
+        let closed = Lockstep::new(&s).run(1_000_000, |_| {});
+        let ((owc, owd), (ofc, ofd)) = score(&open);
+        let ((cwc, cwd), (cfc, cfdd)) = score(&closed);
+        let d = closed.detections.unwrap_or_default();
+        println!(
+            "| {seed} | {owc:.1} / {owd:.1} | {ofc:.1} / {ofd:.1} | {cwc:.2} / {cwd:.2} | {cfc:.2} / {cfdd:.2} | {} / {} |",
+            d.used,
+            d.rejected + d.unknown + d.too_late
+        );
+        ow.push(owc);
+        cw.push(cwc);
+        cf.push(cfc);
+        cfd.push(cfdd);
+    }
+    println!(
+        "\nOver {seeds} seeds: open loop worst waypoint p95 {:.1} cm (max {:.1}); closed loop worst waypoint p95 {:.2} cm (max {:.2}), final max {:.2} cm / {:.2} deg.",
+        p95(ow.clone()),
+        max(&ow),
+        p95(cw.clone()),
+        max(&cw),
+        max(&cf),
+        max(&cfd)
+    );
+}
+
+fn slam(seeds: u64) {
+    println!("\n### SLAM: the arena square driven twice, no map at the start\n");
+    println!(
+        "| seed | mapped | map mean error cm | map worst cm | final truth cm / deg | open loop final cm |"
+    );
+    println!("|---|---|---|---|---|---|");
+    let walls = map("arena-8.toml");
+    for seed in 1..=seeds {
+        let slam = Localization::Slam { walls: walls.clone(), slam: Default::default() };
+        let mut s = setup("arena-square.toml", Pose2::default(), slam, seed);
+        s.course.loops = 2;
+        let o = Lockstep::new(&s).run(1_000_000, |_| {});
+        let mut open =
+            setup("arena-square.toml", Pose2::default(), Localization::DeadReckoning, seed);
+        open.course.loops = 2;
+        let open = Lockstep::new(&open).run(1_000_000, |_| {});
+        let errs: Vec<f64> = o
+            .landmarks
+            .iter()
+            .filter_map(|l| {
+                l.estimate.map(|e| (e[0] - l.truth[0]).hypot(e[1] - l.truth[1]) * 100.0)
+            })
+            .collect();
+        let last = o.waypoints.last().expect("waypoints").goal;
+        let (fc, fd) = err(o.final_truth, last);
+        let (oc, _) = err(open.final_truth, last);
+        println!(
+            "| {seed} | {} of {} | {:.2} | {:.2} | {fc:.2} / {fd:.2} | {oc:.1} |",
+            errs.len(),
+            o.landmarks.len(),
+            errs.iter().sum::<f64>() / errs.len().max(1) as f64,
+            max(&errs)
+        );
+    }
+}
+
+fn speed() {
+    println!("\n### Control steps per second (`omni simulate --map`'s loop)\n");
+    println!("| run | steps | wall s | steps/s |");
+    println!("|---|---|---|---|");
+    for (name, loc) in [
+        ("dead reckoning", Localization::DeadReckoning),
+        ("closed-loop map", Localization::Map(map("closed-loop.toml"))),
+        ("SLAM", Localization::Slam { walls: map("closed-loop.toml"), slam: Default::default() }),
+    ] {
+        let mut s = setup("closed-loop.toml", Pose2::default(), loc, 42);
+        s.course.loops = 20;
+        let started = Instant::now();
+        let o = Lockstep::new(&s).run(10_000_000, |_| {});
+        let wall = started.elapsed().as_secs_f64();
+        println!("| {name} | {} | {wall:.3} | {:.0} |", o.steps, o.steps as f64 / wall);
+    }
+}
+
+fn main() {
+    let seeds: u64 =
+        std::env::var("OMNI_BENCH_SEEDS").ok().and_then(|s| s.parse().ok()).unwrap_or(20);
+    let closed = map("closed-loop.toml");
+    compare(
+        "closed-loop course and map",
+        "closed-loop.toml",
+        Pose2::default(),
+        &closed,
+        seeds,
+        None,
+    );
+    compare(
+        "the seed's course in the arena (configs/courses/seed-arena.toml, from (1, -1, 0)), arena-8 map",
+        "seed-arena.toml",
+        Pose2::new(1.0, -1.0, 0.0),
+        &map("arena-8.toml"),
+        seeds,
+        None,
+    );
+    compare(
+        "closed-loop course and map, detections 0.5 s late",
+        "closed-loop.toml",
+        Pose2::default(),
+        &closed,
+        seeds,
+        Some(0.5),
+    );
+    slam(seeds.min(5));
+    speed();
+}
