@@ -171,6 +171,8 @@ async fn reset_starts_at_the_origin_or_at_the_pose_given() {
         (&["--reset=0.5,-0.25,1"][..], Pose2::new(0.5, -0.25, 1.0), "(0.5000, -0.2500, 57.30 deg)"),
     ] {
         stack.proc("estimator").unwrap().kill9();
+        // Every earlier estimator's poses, its first (number 0) among them, out of the way.
+        while all.try_recv().is_some() {}
         let restarted = stack.node("estimator", args);
         // The new estimator's first pose is its publisher's number 0: poses the killed one
         // published before it died may still be on their way on a loaded machine.
