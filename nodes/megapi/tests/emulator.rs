@@ -76,11 +76,13 @@ fn link_emulation_reads_at_the_baud_rate() {
     let config = EmulatorConfig { link_baud: Some(115_200), ..EmulatorConfig::default() };
     let emu = Emulator::start(config).unwrap();
     let mut port = open(emu.path());
-    // 40 updates at once: 1440 bytes take 125 ms on a real link.
+    // 40 updates at once: 1440 bytes take 125 ms on a real link. One write, so that they are
+    // all queued before the line drains any: written one by one, a writer descheduled between
+    // two writes (a loaded machine) let the line go idle, and the rest rightly arrived later.
+    let updates: Vec<u8> =
+        (0..40).flat_map(|i| wire::motor_update(&[(11, i), (2, i), (3, i), (10, i)])).collect();
     let t0 = Instant::now();
-    for i in 0..40 {
-        port.write_all(&wire::motor_update(&[(11, i), (2, i), (3, i), (10, i)])).unwrap();
-    }
+    port.write_all(&updates).unwrap();
     let (ok, records) = emu.wait_for(TIMEOUT, |r| r.len() == 160);
     assert!(ok);
     let first = records[0].at.duration_since(t0).as_secs_f64();
