@@ -97,7 +97,7 @@ use omni_mecanum::{frames, wrap_angle};
 use omni_protocol::{
     BridgeStatus, Goal, GoalState, GoalStatus, Header, Hold, Pose2, PoseEstimate, Twist2,
 };
-pub use params::{Arrival, ControllerParams, Deadband, Gains, Limits, Rates};
+pub use params::{Arrival, ControllerParams, Deadband, Gains, Limits, Rates, Reacquire};
 
 /// One step's result.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -115,6 +115,10 @@ pub struct Controller {
     state: GoalState,
     /// The goal was driven toward (nonzero output) since it arrived: an e-stop now aborts it.
     driving: bool,
+    /// Driving back to a reached goal (`reacquire`): it stays reached whatever happens.
+    reacquiring: bool,
+    /// When the goal was first reached (local time, seconds).
+    reached_at_s: Option<f64>,
     /// Newest pose and the local time it was received, seconds.
     pose: Option<(Pose2, f64)>,
     /// The seed's heading: continuous, normalised to [-2pi, 2pi] (only with `wrap_angles` off).
@@ -135,6 +139,8 @@ impl Controller {
             goal: None,
             state: GoalState::Active,
             driving: false,
+            reacquiring: false,
+            reached_at_s: None,
             pose: None,
             seed_theta: None,
             estop: false,
@@ -161,6 +167,8 @@ impl Controller {
         self.goal = Some(*goal);
         self.state = GoalState::Active;
         self.driving = false;
+        self.reacquiring = false;
+        self.reached_at_s = None;
     }
 
     /// A pose estimate, received at local time `now_s` (its header stamp is not used).
@@ -222,7 +230,16 @@ impl Controller {
         let report = |state, hold| status(goal.id, state, hold, distance, heading_error);
 
         match self.state {
-            GoalState::Reached => return self.stop(report(GoalState::Reached, None)),
+            GoalState::Reached
+                if self.estop || self.overridden || !self.moved_off(&goal, now_s) =>
+            {
+                return self.stop(report(GoalState::Reached, None));
+            }
+            // Moved off the goal while it is held: drive back to it, from zero speed.
+            GoalState::Reached => {
+                self.state = GoalState::Active;
+                self.reacquiring = true;
+            }
             GoalState::Aborted => {
                 let hold = self.estop.then_some(Hold::EStop);
                 return self.stop(report(GoalState::Aborted, hold));
@@ -230,7 +247,11 @@ impl Controller {
             GoalState::Active => {}
         }
         if self.estop {
-            if self.driving {
+            // A goal once reached stays reached (the planner has counted it): the drive back
+            // stops, and resumes after the release.
+            if self.reacquiring {
+                self.state = GoalState::Reached;
+            } else if self.driving {
                 self.state = GoalState::Aborted;
             }
             return self.stop(report(self.state, Some(Hold::EStop)));
@@ -261,6 +282,7 @@ impl Controller {
         let tol_theta = goal.tolerance.theta_rad.min(self.params.arrival.theta_rad);
         if dx.abs() < tol_xy && dy.abs() < tol_xy && dtheta.abs() < tol_theta {
             self.state = GoalState::Reached;
+            self.reached_at_s.get_or_insert(now_s);
             return self.stop(report(GoalState::Reached, None));
         }
 
@@ -315,6 +337,22 @@ impl Controller {
             }
         }
         ControllerOutput { twist, status: report(GoalState::Active, None) }
+    }
+
+    /// Within `reacquire.for_s` of first reaching the goal, the estimate is outside its band.
+    fn moved_off(&self, goal: &Goal, now_s: f64) -> bool {
+        let (Some(band), Some((pose, _)), Some(reached_s)) =
+            (self.params.reacquire, self.pose, self.reached_at_s)
+        else {
+            return false;
+        };
+        if now_s - reached_s > band.for_s {
+            return false;
+        }
+        let dtheta = wrap_angle(goal.pose.theta - pose.theta);
+        (goal.pose.x - pose.x).abs() > band.xy_m
+            || (goal.pose.y - pose.y).abs() > band.xy_m
+            || dtheta.abs() > band.theta_rad
     }
 
     fn seed_theta_or(&self, pose: Pose2) -> f64 {

@@ -82,6 +82,26 @@ pub struct ControllerParams {
     /// Body twist components smaller than this are sent as exact zero; absent: none (the seed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub deadband: Option<Deadband>,
+    /// Driving back to a goal just reached when the estimate moves off it; absent: a reached
+    /// goal stays reached (the seed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reacquire: Option<Reacquire>,
+}
+
+/// A reached goal is driven to again when, within `for_s` of reaching it, the estimate moves
+/// further than `xy_m` / `theta_rad` from it: a landmark correction moved the estimate, so the
+/// robot is not where it stopped (a course's `settle_s` holds the goal for this). After `for_s`
+/// the goal stays reached whatever the estimate does, so a robot that has finished its course
+/// never drives off on its own.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Reacquire {
+    /// On each of |dx| and |dy|, metres (wider than `arrival.xy_m`).
+    pub xy_m: f64,
+    /// On |dtheta|, radians (wider than `arrival.theta_rad`).
+    pub theta_rad: f64,
+    /// After first reaching the goal, seconds.
+    pub for_s: f64,
 }
 
 /// Output components too small for the drive to carry out.
@@ -146,6 +166,21 @@ impl Validate for ControllerParams {
         }
         positive("arrival.xy_m", self.arrival.xy_m)?;
         positive("arrival.theta_rad", self.arrival.theta_rad)?;
+        if let Some(r) = self.reacquire {
+            // Inside the arrival band it would re-drive a goal it has just reached: chatter.
+            for (key, v, arrival) in [
+                ("reacquire.xy_m", r.xy_m, self.arrival.xy_m),
+                ("reacquire.theta_rad", r.theta_rad, self.arrival.theta_rad),
+            ] {
+                if !(v.is_finite() && v > arrival) {
+                    return Err(Invalid::new(
+                        key,
+                        format!("must be a number above the arrival band ({arrival}), got {v}"),
+                    ));
+                }
+            }
+            non_negative("reacquire.for_s", r.for_s)?;
+        }
         if let Some(d) = self.deadband {
             non_negative("deadband.linear_m_s", d.linear_m_s)?;
             non_negative("deadband.angular_rad_s", d.angular_rad_s)?;

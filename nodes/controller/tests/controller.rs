@@ -236,7 +236,9 @@ fn a_goal_behind_is_driven_to_backwards_without_turning() {
 
 #[test]
 fn a_goal_at_the_current_pose_is_reached_at_once_and_stays_reached() {
-    for p in [params("seed.toml"), params("default.toml")] {
+    let mut latched = params("default.toml");
+    latched.reacquire = None;
+    for p in [params("seed.toml"), latched] {
         let mut c = Controller::new(p);
         c.on_goal(&goal(7, 0.5, -0.5, 1.0, SEED_TOL));
         c.on_pose(&pose(0.5, -0.5, 1.0), 0.0);
@@ -253,6 +255,50 @@ fn a_goal_at_the_current_pose_is_reached_at_once_and_stays_reached() {
         assert_eq!(out.twist, Twist2::ZERO);
         assert_eq!(out.status.state, GoalState::Reached);
     }
+}
+
+#[test]
+fn a_reached_goal_is_driven_to_again_if_the_estimate_moves_off_it_soon_after() {
+    let p = params("default.toml");
+    let band = p.reacquire.expect("default.toml reacquires");
+    let g = goal(3, 1.0, 0.0, 0.0, SEED_TOL);
+    let reached = |c: &mut Controller| {
+        c.on_goal(&g);
+        c.on_pose(&pose(1.0, 0.0, 0.0), 0.0);
+        assert_eq!(c.step(0.0).status.state, GoalState::Reached);
+    };
+    // A landmark correction inside the band: still reached, still zero.
+    let mut c = Controller::new(p);
+    reached(&mut c);
+    c.on_pose(&pose(1.0 - 0.9 * band.xy_m, 0.0, 0.9 * band.theta_rad), 0.05);
+    let out = c.step(0.05);
+    assert_eq!((out.status.state, out.twist), (GoalState::Reached, Twist2::ZERO));
+    // Beyond it: driving back, from zero at the acceleration limit, toward the goal.
+    c.on_pose(&pose(1.0 - 2.0 * band.xy_m, 0.0, 0.0), 0.10);
+    let out = c.step(0.10);
+    assert_eq!((out.status.id, out.status.state, out.status.hold), (3, GoalState::Active, None));
+    let a = p.accel.expect("default.toml limits acceleration");
+    assert!(out.twist.vx > 0.0 && out.twist.vx <= a.linear_m_s2 * p.dt_s + 1e-12, "{out:?}");
+    // An e-stop on the way back: zero, and the goal stays reached (the planner has counted it;
+    // an abort would make it issue the waypoint again as the next one).
+    c.on_estop(true);
+    let out = c.step(0.15);
+    assert_eq!(out.twist, Twist2::ZERO);
+    assert_eq!((out.status.state, out.status.hold), (GoalState::Reached, Some(Hold::EStop)));
+    c.on_estop(false);
+    assert_eq!(c.step(0.20).status.state, GoalState::Active, "released: drives back again");
+    // Back at the goal: reached again.
+    c.on_pose(&pose(1.0, 0.0, 0.0), 0.25);
+    assert_eq!(c.step(0.25).status.state, GoalState::Reached);
+
+    // Later than for_s after reaching it, a reached goal stays reached: a robot that finished
+    // its course does not drive off when it is carried away.
+    let mut c = Controller::new(p);
+    reached(&mut c);
+    let late = band.for_s + 0.05;
+    c.on_pose(&pose(0.0, 0.0, 0.0), late);
+    let out = c.step(late);
+    assert_eq!((out.status.state, out.twist), (GoalState::Reached, Twist2::ZERO));
 }
 
 #[test]

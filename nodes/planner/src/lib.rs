@@ -5,7 +5,10 @@
 //! controller reports `Reached`, holds the reached goal through the course's dwell (the seed stops
 //! 1 s at each waypoint), loops the course (`loops`: 1 once, 0 forever, as the seed's
 //! `while not rospy.is_shutdown()`), and reports the course done once the last waypoint of the last
-//! loop is reached (no dwell follows the very last waypoint: nothing comes after it).
+//! loop is reached (no dwell follows the very last waypoint: nothing comes after it). A course's
+//! `settle_s` (closing the loop with landmarks) holds every waypoint, the last one included, that
+//! long after it is first reached, and until the controller reports it reached again if a
+//! landmark correction sent it back.
 //!
 //! A course file (`configs/courses/*.toml`) is a [`Course`], loaded with
 //! [`omni_mecanum::config::load`] so every error names the file, the key and the line.
@@ -138,6 +141,13 @@ pub struct Course {
     /// Stop this long at each waypoint once reached (the seed: 1 s), seconds.
     #[serde(default)]
     pub dwell_s: f64,
+    /// Hold every waypoint, the last one included, this long after the controller first
+    /// reports it reached, seconds: time for the landmarks to correct the estimate at the stop,
+    /// and for the controller to drive back to the goal if the correction moved it off (the
+    /// controller's `reacquire`). The waypoint is left at the first `Reached` after that. 0: the
+    /// first `Reached` counts (the seed).
+    #[serde(default)]
+    pub settle_s: f64,
     /// Run the course this many times: 1 once, 0 forever.
     #[serde(default = "one_u32")]
     pub loops: u32,
@@ -180,11 +190,10 @@ impl Validate for Course {
                 format!("must be a positive number, got {}", self.scale),
             ));
         }
-        if !(self.dwell_s.is_finite() && self.dwell_s >= 0.0) {
-            return Err(Invalid::new(
-                "dwell_s",
-                format!("must be a number >= 0, got {}", self.dwell_s),
-            ));
+        for (key, v) in [("dwell_s", self.dwell_s), ("settle_s", self.settle_s)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Invalid::new(key, format!("must be a number >= 0, got {v}")));
+            }
         }
         self.tolerance.validate("tolerance")
     }
@@ -226,6 +235,7 @@ pub struct PlannerOutput {
 pub struct Planner {
     goals: Vec<(Pose2, Tolerance)>,
     dwell_s: f64,
+    settle_s: f64,
     loops: u32,
     index: usize,
     loop_index: u32,
@@ -233,7 +243,11 @@ pub struct Planner {
     /// across loops and retries, so a re-sent goal is recognised and a new visit is not.
     next_id: u32,
     active: Option<Goal>,
+    /// When the active goal was first reached.
     reached_at_s: Option<f64>,
+    /// The controller's newest report on the active goal since then is `Reached` (not driving
+    /// back to it).
+    holding: bool,
     retry: bool,
     done: bool,
 }
@@ -247,12 +261,14 @@ impl Planner {
             done: goals.is_empty(),
             goals,
             dwell_s: course.dwell_s,
+            settle_s: course.settle_s,
             loops: course.loops,
             index: 0,
             loop_index: 0,
             next_id: 1,
             active: None,
             reached_at_s: None,
+            holding: false,
             retry: false,
         }
     }
@@ -280,9 +296,12 @@ impl Planner {
     /// The controller's report, received at `now_s`. Reports on other goals (stale, or re-sent
     /// after the planner moved on) are ignored.
     ///
-    /// `Reached` starts the dwell (or ends the course on its last goal). `Aborted` (an e-stop hit
-    /// while driving) makes the planner re-issue the same waypoint under a new id, so the course
-    /// resumes once the e-stop is released; the controller holds it while the e-stop is engaged.
+    /// `Reached` starts the dwell and the settle (or ends the course on its last goal, without
+    /// a settle). `Active` again after it (the controller drives back to the goal) holds the
+    /// goal past their end until the next `Reached`: the time counts from the first, so a
+    /// robot that keeps correcting still moves on. `Aborted` (an e-stop hit while driving)
+    /// makes the planner re-issue the same waypoint under a new id, so the course resumes once
+    /// the e-stop is released; the controller holds it while the e-stop is engaged.
     pub fn on_status(&mut self, status: &GoalStatus, now_s: f64) {
         let Some(goal) = self.active else { return };
         if status.id != goal.id || self.done {
@@ -291,10 +310,14 @@ impl Planner {
         match status.state {
             GoalState::Reached if self.reached_at_s.is_none() => {
                 self.reached_at_s = Some(now_s);
-                if goal.last {
+                self.holding = true;
+                if goal.last && self.settle_s <= TIME_EPSILON_S {
                     self.done = true;
                 }
             }
+            GoalState::Reached => self.holding = true,
+            // Driving back to the goal: the planner waits for it to be reached again.
+            GoalState::Active if self.reached_at_s.is_some() => self.holding = false,
             GoalState::Aborted if self.reached_at_s.is_none() => self.retry = true,
             _ => {}
         }
@@ -308,11 +331,16 @@ impl Planner {
                 self.issue();
                 changed = true;
             } else if let Some(t) = self.reached_at_s
-                && now_s - t >= self.dwell_s - TIME_EPSILON_S
+                && self.holding
             {
-                self.advance();
-                self.issue();
-                changed = true;
+                let last = self.active.is_some_and(|g| g.last);
+                if last && now_s - t >= self.settle_s - TIME_EPSILON_S {
+                    self.done = true;
+                } else if !last && now_s - t >= self.dwell_s.max(self.settle_s) - TIME_EPSILON_S {
+                    self.advance();
+                    self.issue();
+                    changed = true;
+                }
             }
         }
         PlannerOutput {
@@ -345,5 +373,6 @@ impl Planner {
             id => id,
         };
         self.reached_at_s = None;
+        self.holding = false;
     }
 }

@@ -41,6 +41,11 @@ pub struct WaypointResult {
     pub estimate: Pose2,
     /// The true pose then (the default pose when nothing reports one).
     pub truth: Pose2,
+    /// The estimate at the visit's last status: where the robot stood when the planner moved
+    /// on (after the course's dwell or settle, and any drive back to the goal in it).
+    pub settled_estimate: Pose2,
+    /// The true pose then.
+    pub settled_truth: Pose2,
 }
 
 impl WaypointResult {
@@ -131,6 +136,8 @@ impl CourseTracker {
             finished_s: None,
             estimate: self.estimate,
             truth: self.truth,
+            settled_estimate: self.estimate,
+            settled_truth: self.truth,
         });
         true
     }
@@ -148,6 +155,8 @@ impl CourseTracker {
         };
         let (estimate, truth) = (self.estimate, self.truth);
         let visit = &mut self.visits[i];
+        visit.settled_estimate = estimate;
+        visit.settled_truth = truth;
         if visit.is_finished() {
             return None;
         }

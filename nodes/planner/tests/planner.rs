@@ -152,6 +152,38 @@ fn holds_the_reached_goal_through_the_dwell() {
 }
 
 #[test]
+fn settle_holds_every_goal_the_last_one_too_and_waits_out_a_drive_back() {
+    let c = course("waypoints = [[1, 0, 0], [2, 0, 0]]\nsettle_s = 1.0\n").unwrap();
+    let mut p = Planner::new(&c);
+    let first = p.step(0.0).goal.unwrap();
+    p.on_status(&status(first.id, GoalState::Reached), 1.0);
+    // A landmark correction sends the controller back to the goal at 1.5 s; at 2.0 s the
+    // settle is over but the robot is still on its way: the goal is held.
+    p.on_status(&status(first.id, GoalState::Active), 1.5);
+    let out = p.step(2.0);
+    assert!(!out.changed && out.goal.unwrap().id == first.id);
+    // Reached again at 2.2 s: the settle counts from the first arrival, so it moves on now.
+    p.on_status(&status(first.id, GoalState::Reached), 2.2);
+    let out = p.step(2.2);
+    assert!(out.changed && !out.done);
+    let last = out.goal.unwrap();
+    assert!(last.last);
+    // The last goal is held too: not done at its first Reached, done a settle later.
+    p.on_status(&status(last.id, GoalState::Reached), 3.0);
+    assert!(!p.step(3.0).done && !p.step(3.95).done);
+    let out = p.step(4.0);
+    assert!(out.done && !out.changed);
+    // Without settle_s, the last goal's first Reached ends the course (the seed).
+    let c = course("waypoints = [[1, 0, 0]]\n").unwrap();
+    let mut p = Planner::new(&c);
+    let only = p.step(0.0).goal.unwrap();
+    p.on_status(&status(only.id, GoalState::Reached), 1.0);
+    assert!(p.step(1.0).done);
+    let bad = course("waypoints = [[0, 0, 0]]\nsettle_s = -1\n").unwrap_err();
+    assert!(bad.to_string().starts_with("course.toml:2: settle_s: must be a number >= 0"), "{bad}");
+}
+
+#[test]
 fn loops_issue_fresh_ids_and_only_the_final_goal_is_last() {
     let c = course("waypoints = [[1, 0, 0], [2, 0, 0], [3, 0, 0]]\nloops = 3\n").unwrap();
     let mut p = Planner::new(&c);

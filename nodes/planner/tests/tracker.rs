@@ -188,3 +188,28 @@ fn the_tracker_agrees_with_the_planner() {
     assert!(tracker.results().iter().any(|v| v.aborted));
     assert!(tracker.is_done());
 }
+
+#[test]
+fn a_visit_scores_where_the_robot_first_arrived_and_where_it_settled() {
+    let mut t = CourseTracker::new(&three(1));
+    t.on_goal(&goal(1), 0.0);
+    t.on_estimate(Pose2::new(0.99, 0.0, 0.0));
+    t.on_truth(Pose2::new(0.97, 0.0, 0.0));
+    t.on_status(&status(1, GoalState::Reached), 1.0);
+    // A landmark correction: the controller drives back and reaches the goal again.
+    t.on_estimate(Pose2::new(0.97, 0.0, 0.0));
+    t.on_status(&status(1, GoalState::Active), 1.2);
+    t.on_estimate(Pose2::new(0.995, 0.0, 0.0));
+    t.on_truth(Pose2::new(0.998, 0.0, 0.0));
+    t.on_status(&status(1, GoalState::Reached), 1.5);
+    let v = t.results()[0];
+    assert_eq!((v.estimate, v.truth), (Pose2::new(0.99, 0.0, 0.0), Pose2::new(0.97, 0.0, 0.0)));
+    assert_eq!(v.settled_truth, Pose2::new(0.998, 0.0, 0.0));
+    assert_eq!(v.settled_estimate, Pose2::new(0.995, 0.0, 0.0));
+    assert_eq!((v.steps, v.finished_s), (0, Some(1.0)), "the visit's outcome is the first report");
+    // Once the next goal is out, the first visit's poses are final.
+    t.on_goal(&goal(2), 1.6);
+    t.on_truth(Pose2::new(1.5, 0.0, 0.0));
+    t.on_status(&status(2, GoalState::Active), 1.7);
+    assert_eq!(t.results()[0].settled_truth, Pose2::new(0.998, 0.0, 0.0));
+}

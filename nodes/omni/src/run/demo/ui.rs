@@ -122,6 +122,8 @@ mod tests {
             finished_s: Some(2.0),
             estimate: Pose2::new(0.999, 0.0, 0.0),
             truth: Pose2::new(0.99, 0.0, 0.0),
+            settled_estimate: Pose2::new(0.999, 0.0, 0.0),
+            settled_truth: Pose2::new(0.99, 0.0, 0.0),
         };
         let line = reached_line(&v, 6, 2.5);
         assert!(line.starts_with("waypoint 2/6 reached at   2.50 s:"), "{line}");

@@ -291,6 +291,11 @@ pub fn print_json(outcome: &Outcome, wall_time_s: f64, counts: Counts) -> anyhow
                 "reached": w.reached,
                 "estimate": triple(w.estimate),
                 "truth": triple(w.truth),
+                // Where it stood when the planner moved on (after a course's settle).
+                "settled": {
+                    "estimate": triple(w.settled_estimate),
+                    "truth": triple(w.settled_truth),
+                },
             })
         })
         .collect();
@@ -352,7 +357,7 @@ fn print_table(prepared: &Prepared, outcome: &Outcome, wall_time_s: f64) {
 /// The per-waypoint table and the final line (also printed by `omni demo`).
 pub fn print_waypoints(outcome: &Outcome, counts: Counts) {
     println!(
-        "{:>5}  {:<26} {:>8}  {:<26} {:<26} {:>8} {:>8} {:>8} {:>8}",
+        "{:>5}  {:<26} {:>8}  {:<26} {:<26} {:>8} {:>8} {:>8} {:>8} {:>10} {:>11}",
         "#",
         "goal (x m, y m, th rad)",
         counts.name(),
@@ -361,15 +366,19 @@ pub fn print_waypoints(outcome: &Outcome, counts: Counts) {
         "err cm",
         "err deg",
         "drift cm",
-        "drift deg"
+        "drift deg",
+        "settled cm",
+        "settled deg"
     );
     for (n, w) in outcome.waypoints.iter().enumerate() {
-        // Error: where the robot really is against the goal; drift: truth against estimate.
+        // Error: where the robot really is against the goal; drift: truth against estimate;
+        // settled: the error when the planner moved on (after a course's settle_s).
         let (e_cm, e_deg) = errors(w.truth, w.goal);
         let (d_cm, d_deg) = errors(w.truth, w.estimate);
+        let (s_cm, s_deg) = errors(w.settled_truth, w.goal);
         let mark = if w.reached { "" } else { "  not reached" };
         println!(
-            "{:>5}  {:<26} {:>8}  {:<26} {:<26} {:>8.2} {:>8.2} {:>8.2} {:>8.2}{mark}",
+            "{:>5}  {:<26} {:>8}  {:<26} {:<26} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>10.2} {:>11.2}{mark}",
             n + 1,
             fmt_pose(w.goal),
             w.steps,
@@ -379,6 +388,8 @@ pub fn print_waypoints(outcome: &Outcome, counts: Counts) {
             e_deg,
             d_cm,
             d_deg,
+            s_cm,
+            s_deg,
         );
     }
     let (d_cm, d_deg) = errors(outcome.final_truth, outcome.final_estimate);
