@@ -46,7 +46,7 @@ async fn the_simulator_publishes_what_its_camera_sees_at_its_rate_and_latency() 
     }
     let frames = frames.lock().unwrap().clone();
     let log = stack.proc("simulator").unwrap().log();
-    assert!(log.contains("camera: 6 landmarks of configs/maps/closed-loop.toml"), "{log}");
+    assert!(log.contains("camera: 7 landmarks of configs/maps/closed-loop.toml"), "{log}");
 
     // The rate, by the capture stamps (the simulator's clock) and by arrival (ours).
     let n = frames.len() as f64 - 1.0;

@@ -5,6 +5,8 @@
 use omni_mecanum::config::{Invalid, Validate};
 use serde::{Deserialize, Serialize};
 
+use crate::SlamConfig;
+
 /// `[ekf]`. Process noise is a random walk: each interval adds variance proportional to what
 /// it travelled (`sigma^2 * distance`), so the covariance after a drive is the same whatever
 /// the wheel states' rate, and `*_sigma_*` is the standard deviation after one unit travelled
@@ -16,7 +18,7 @@ use serde::{Deserialize, Serialize};
 #[serde(deny_unknown_fields, default)]
 pub struct EkfConfig {
     /// The start pose's standard deviation, each of x and y, metres: a robot put down by hand
-    /// on a mark (0.01).
+    /// on a mark (0.01). Localization only: SLAM's map is in the frame of the start pose.
     pub initial_sigma_xy_m: f64,
     /// The start heading's standard deviation, radians (1 deg).
     pub initial_sigma_theta_rad: f64,
@@ -161,6 +163,51 @@ impl Validate for EkfConfig {
     }
 }
 
+/// An estimator file (`configs/estimator/*.toml`, `--ekf FILE`): the EKF's numbers and
+/// SLAM's. Either table, and every field in it, may be left out (the defaults).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FilterConfig {
+    pub ekf: EkfConfig,
+    pub slam: SlamConfig,
+}
+
+impl Validate for FilterConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        let within =
+            |table: &str, e: Invalid| Invalid::new(format!("{table}.{}", e.key), e.message);
+        self.ekf.validate().map_err(|e| within("ekf", e))?;
+        self.slam.validate().map_err(|e| within("slam", e))
+    }
+}
+
+impl Validate for SlamConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        if !(1..=SlamConfig::MAX_LANDMARKS).contains(&self.max_landmarks) {
+            return Err(Invalid::new(
+                "max_landmarks",
+                format!("must be 1..={}, got {}", SlamConfig::MAX_LANDMARKS, self.max_landmarks),
+            ));
+        }
+        if self.confirm_after == 0 {
+            return Err(Invalid::new("confirm_after", "must be at least 1 (a first sighting)"));
+        }
+        if !(self.size_m.is_finite() && self.size_m > 0.0) {
+            return Err(Invalid::new(
+                "size_m",
+                format!("must be a positive number, got {}", self.size_m),
+            ));
+        }
+        if !(self.lag_s.is_finite() && (0.0..=5.0).contains(&self.lag_s)) {
+            return Err(Invalid::new(
+                "lag_s",
+                format!("must be 0..=5 seconds, got {}", self.lag_s),
+            ));
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -179,6 +226,24 @@ mod tests {
         assert_eq!(bad.validate().unwrap_err().key, "history_len");
         let bad = EkfConfig { turn_sigma_rad: f64::NAN, ..EkfConfig::default() };
         assert_eq!(bad.validate().unwrap_err().key, "turn_sigma_rad");
+    }
+
+    #[test]
+    fn an_estimator_file_names_the_table_of_a_bad_number() {
+        let parsed: FilterConfig = toml::from_str("").unwrap();
+        assert_eq!(parsed, FilterConfig::default());
+        assert_eq!(parsed.validate(), Ok(()));
+        let parsed: FilterConfig = toml::from_str("[ekf]\nturn_sigma_rad = -1\n").unwrap();
+        assert_eq!(parsed.validate().unwrap_err().key, "ekf.turn_sigma_rad");
+        let parsed: FilterConfig = toml::from_str("[slam]\nmax_landmarks = 0\n").unwrap();
+        assert_eq!(parsed.validate().unwrap_err().key, "slam.max_landmarks");
+        let parsed: FilterConfig = toml::from_str("[slam]\nconfirm_after = 3\n").unwrap();
+        assert_eq!((parsed.slam.confirm_after, parsed.ekf), (3, EkfConfig::default()));
+        assert!(toml::from_str::<FilterConfig>("[ekff]\n").is_err());
+        // The shipped file is the defaults, written out.
+        let shipped: FilterConfig =
+            toml::from_str(include_str!("../../../configs/estimator/default.toml")).unwrap();
+        assert_eq!(shipped, FilterConfig::default());
     }
 
     #[test]

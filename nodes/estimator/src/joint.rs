@@ -39,7 +39,12 @@ pub struct Joint {
 impl Joint {
     pub fn new(cfg: EkfConfig, slam: SlamConfig, mount: CameraMount, initial: Pose2) -> Self {
         let n = 3 + 3 * slam.max_landmarks;
-        let start = Belief::new(initial, cfg.initial_sigma_xy_m, cfg.initial_sigma_theta_rad);
+        // The map's frame is the start pose: the robot is exactly there in it. A start
+        // uncertainty would let the first detections move the robot instead of placing the
+        // landmarks, and turn the whole map with it (measured on the arena square driven twice,
+        // 10 seeds: the worst map's mean error 5.6 cm with the 1 cm / 1 deg of
+        // `initial_sigma_*`, 4.7 cm without).
+        let start = Belief::new(initial, 0.0, 0.0);
         let mut s = Self {
             cfg,
             slam,

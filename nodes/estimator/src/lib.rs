@@ -57,7 +57,7 @@ pub mod slam;
 use omni_mecanum::{Geometry, frames};
 use omni_protocol::{Header, Pose2, PoseEstimate, Twist2, WheelMark, WheelState};
 
-pub use config::EkfConfig;
+pub use config::{EkfConfig, FilterConfig};
 pub use ekf::{Belief, Measurement, Motion, Verdict};
 use filter::Filter;
 pub use fusion::{Fusion, LandmarkCounts};

@@ -40,6 +40,11 @@ pub struct SlamConfig {
     pub lag_s: f64,
 }
 
+impl SlamConfig {
+    /// The most landmarks a state may hold (its covariance is `(3 + 3n)^2`).
+    pub const MAX_LANDMARKS: usize = 64;
+}
+
 impl Default for SlamConfig {
     fn default() -> Self {
         Self { max_landmarks: 32, confirm_after: 1, size_m: 0.16, lag_s: 0.6 }

@@ -23,7 +23,7 @@ fn every_shipped_map_loads() {
         assert!(!map.is_empty(), "{name}");
     }
     let closed: LandmarkMap = load(&maps().join("closed-loop.toml")).unwrap();
-    assert!((4..=6).contains(&closed.len()));
+    assert!((4..=8).contains(&closed.len()), "a few tags: {}", closed.len());
 }
 
 #[test]

@@ -50,15 +50,31 @@ fn err(truth: Pose2, goal: Pose2) -> (f64, f64) {
     )
 }
 
-/// One run's worst waypoint (cm, deg, at arrival) and its final truth against the last goal.
-fn score(o: &Outcome) -> ((f64, f64), (f64, f64)) {
+/// One run's worst waypoint (cm, deg) when the controller first reported it reached and when
+/// the planner moved on (after the course's settle_s), and its final truth against the last
+/// goal.
+struct Score {
+    arrival: (f64, f64),
+    settled: (f64, f64),
+    last: (f64, f64),
+}
+
+fn score(o: &Outcome, initial: Pose2) -> Score {
     assert!(o.completed, "the course did not finish");
-    let worst = o.waypoints.iter().skip(1).fold((0.0f64, 0.0f64), |(c, d), w| {
-        let (ec, ed) = err(w.truth, w.goal);
-        (c.max(ec), d.max(ed))
-    });
+    // A first waypoint at the start pose is reached where the robot was put down: not scored.
+    let skip = usize::from(o.waypoints.first().is_some_and(|w| w.goal == initial));
+    let worst = |pose: fn(&omni_lockstep::WaypointResult) -> Pose2| {
+        o.waypoints.iter().skip(skip).fold((0.0f64, 0.0f64), |(c, d), w| {
+            let (ec, ed) = err(pose(w), w.goal);
+            (c.max(ec), d.max(ed))
+        })
+    };
     let last = o.waypoints.last().expect("waypoints").goal;
-    (worst, err(o.final_truth, last))
+    Score {
+        arrival: worst(|w| w.truth),
+        settled: worst(|w| w.settled_truth),
+        last: err(o.final_truth, last),
+    }
 }
 
 fn p95(mut v: Vec<f64>) -> f64 {
@@ -81,10 +97,11 @@ fn compare(
 ) {
     println!("\n### {title}\n");
     println!(
-        "| seed | open: worst waypoint cm / deg | open: final cm / deg | closed: worst waypoint cm / deg | closed: final cm / deg | detections used / rejected |"
+        "| seed | open: worst waypoint cm / deg | open: final cm / deg | closed: worst waypoint at arrival cm / deg | closed: worst waypoint settled cm / deg | closed: final cm / deg | detections used / rejected |"
     );
-    println!("|---|---|---|---|---|---|");
-    let (mut ow, mut cw, mut cf, mut cfd) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    println!("|---|---|---|---|---|---|---|");
+    let (mut ow, mut ca, mut cw, mut cwd, mut cf, mut cfd) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for seed in 1..=seeds {
         let open = Lockstep::new(&setup(course, initial, Localization::DeadReckoning, seed))
             .run(1_000_000, |_| {});
@@ -94,25 +111,40 @@ fn compare(
                 Some(PlantCamera { latency_s: l, ..s.plant.camera.unwrap_or_default() });
         }
         let closed = Lockstep::new(&s).run(1_000_000, |_| {});
-        let ((owc, owd), (ofc, ofd)) = score(&open);
-        let ((cwc, cwd), (cfc, cfdd)) = score(&closed);
+        let open = score(&open, initial);
+        let c = score(&closed, initial);
         let d = closed.detections.unwrap_or_default();
         println!(
-            "| {seed} | {owc:.1} / {owd:.1} | {ofc:.1} / {ofd:.1} | {cwc:.2} / {cwd:.2} | {cfc:.2} / {cfdd:.2} | {} / {} |",
+            "| {seed} | {:.1} / {:.1} | {:.1} / {:.1} | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} / {:.2} | {} / {} |",
+            open.settled.0,
+            open.settled.1,
+            open.last.0,
+            open.last.1,
+            c.arrival.0,
+            c.arrival.1,
+            c.settled.0,
+            c.settled.1,
+            c.last.0,
+            c.last.1,
             d.used,
             d.rejected + d.unknown + d.too_late
         );
-        ow.push(owc);
-        cw.push(cwc);
-        cf.push(cfc);
-        cfd.push(cfdd);
+        ow.push(open.settled.0);
+        ca.push(c.arrival.0);
+        cw.push(c.settled.0);
+        cwd.push(c.settled.1);
+        cf.push(c.last.0);
+        cfd.push(c.last.1);
     }
     println!(
-        "\nOver {seeds} seeds: open loop worst waypoint p95 {:.1} cm (max {:.1}); closed loop worst waypoint p95 {:.2} cm (max {:.2}), final max {:.2} cm / {:.2} deg.",
+        "\nOver {seeds} seeds: open loop worst waypoint p95 {:.1} cm (max {:.1}); closed loop worst waypoint at arrival p95 {:.2} cm (max {:.2}), settled p95 {:.2} cm (max {:.2} cm, {:.2} deg), final max {:.2} cm / {:.2} deg.",
         p95(ow.clone()),
         max(&ow),
+        p95(ca.clone()),
+        max(&ca),
         p95(cw.clone()),
         max(&cw),
+        max(&cwd),
         max(&cf),
         max(&cfd)
     );
@@ -176,30 +208,14 @@ fn main() {
     let seeds: u64 =
         std::env::var("OMNI_BENCH_SEEDS").ok().and_then(|s| s.parse().ok()).unwrap_or(20);
     let closed = map("closed-loop.toml");
-    compare(
-        "closed-loop course and map",
-        "closed-loop.toml",
-        Pose2::default(),
-        &closed,
-        seeds,
-        None,
-    );
-    compare(
-        "the seed's course in the arena (configs/courses/seed-arena.toml, from (1, -1, 0)), arena-8 map",
-        "seed-arena.toml",
-        Pose2::new(1.0, -1.0, 0.0),
-        &map("arena-8.toml"),
-        seeds,
-        None,
-    );
-    compare(
-        "closed-loop course and map, detections 0.5 s late",
-        "closed-loop.toml",
-        Pose2::default(),
-        &closed,
-        seeds,
-        Some(0.5),
-    );
-    slam(seeds.min(5));
+    let arena = map("arena-8.toml");
+    let seed_arena = "the seed's course in the arena (configs/courses/seed-arena.toml, from (1, -1, 0)), arena-8 map";
+    let start = Pose2::default();
+    compare("closed-loop course and map", "closed-loop.toml", start, &closed, seeds, None);
+    let start = Pose2::new(1.0, -1.0, 0.0);
+    compare(seed_arena, "seed-arena.toml", start, &arena, seeds, None);
+    let name = "closed-loop course and map, detections 0.5 s late";
+    compare(name, "closed-loop.toml", Pose2::default(), &closed, seeds, Some(0.5));
+    slam(seeds.min(10));
     speed();
 }

@@ -19,6 +19,8 @@ pub const COURSE: (&str, &str) =
     ("configs/courses/seed-sim.toml", include_str!("../../../configs/courses/seed-sim.toml"));
 pub const CONTROLLER: (&str, &str) =
     ("configs/controller/default.toml", include_str!("../../../configs/controller/default.toml"));
+pub const ESTIMATOR: (&str, &str) =
+    ("configs/estimator/default.toml", include_str!("../../../configs/estimator/default.toml"));
 pub const PLANT: (&str, &str) =
     ("configs/plants/ideal.toml", include_str!("../../../configs/plants/ideal.toml"));
 

@@ -51,8 +51,14 @@ fn json_is_one_object_of_the_documented_shape() {
     for w in waypoints {
         let mut k: Vec<&str> = w.as_object().unwrap().keys().map(String::as_str).collect();
         k.sort();
-        assert_eq!(k, ["estimate", "goal", "reached", "steps", "truth"]);
+        assert_eq!(k, ["estimate", "goal", "reached", "settled", "steps", "truth"]);
         assert_eq!(w["reached"], true);
+        let mut k: Vec<&str> =
+            w["settled"].as_object().unwrap().keys().map(String::as_str).collect();
+        k.sort();
+        assert_eq!(k, ["estimate", "truth"], "where the robot stood when the planner moved on");
+        triple(&w["settled"]["estimate"]);
+        triple(&w["settled"]["truth"]);
         let (goal, truth) = (triple(&w["goal"]), triple(&w["truth"]));
         assert!((goal[0] - truth[0]).hypot(goal[1] - truth[1]) < 0.01);
         triple(&w["estimate"]);
@@ -229,7 +235,7 @@ fn a_map_closes_the_loop_and_the_json_says_what_the_camera_gave() {
         off(&closed)
     );
     let landmarks = closed["landmarks"].as_array().unwrap();
-    assert_eq!(landmarks.len(), 6);
+    assert_eq!(landmarks.len(), 7);
     for l in landmarks {
         assert_eq!(l["estimate"], l["truth"], "a known map: {l}");
     }

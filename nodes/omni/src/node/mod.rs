@@ -89,6 +89,10 @@ pub struct EstimatorArgs {
     /// --map).
     #[arg(long, value_name = "FILE.toml", requires = "slam")]
     pub write_map: Option<PathBuf>,
+    /// The filter's numbers, `[ekf]` and `[slam]` (with --map or --slam) [default: the
+    /// built-in configs/estimator/default.toml].
+    #[arg(long, value_name = "FILE")]
+    pub ekf: Option<PathBuf>,
     #[command(flatten)]
     pub common: CommonArgs,
 }
@@ -104,14 +108,17 @@ pub fn run_estimator(args: EstimatorArgs) -> Result<()> {
         None => Start::Resume { deadline: Start::RESUME_DEADLINE, fallback },
     };
     let mount = robot.camera.as_ref().map_or(omni_landmarks::CameraMount::CENTRE, Into::into);
-    let mut estimator = omni_estimator::Estimator::new(robot.geometry, fallback);
+    let filter: omni_estimator::FilterConfig =
+        configs::load_or(args.ekf.as_deref(), configs::ESTIMATOR)?;
+    let mut estimator =
+        omni_estimator::Estimator::new(robot.geometry, fallback).with_ekf(filter.ekf);
     if let Some(path) = &args.map {
         let map: omni_landmarks::LandmarkMap = omni_mecanum::config::load(path)?;
         info!("localizing against {} landmarks of {}", map.len(), path.display());
         estimator = estimator.with_landmarks(&map, mount);
     } else if args.slam {
         info!("EKF-SLAM: mapping the landmarks as they are first seen");
-        estimator = estimator.with_slam(omni_estimator::SlamConfig::default(), mount);
+        estimator = estimator.with_slam(filter.slam, mount);
     }
     let write_map = args.write_map.clone();
     serve("estimator", &args.common, |node| async move {

@@ -31,4 +31,8 @@ pub struct StackFiles {
     /// The plant's noise seed (the camera's too) [default: the plant file's `seed`].
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
+    /// The estimator's filter numbers, `[ekf]` and `[slam]` (used with `--map` or `--slam`)
+    /// [default: the built-in configs/estimator/default.toml].
+    #[arg(long, value_name = "FILE")]
+    pub ekf: Option<PathBuf>,
 }

@@ -103,9 +103,14 @@ pub fn run(args: Args) -> Result<()> {
         file.set_arg("simulator", "--robot-config", &path(p))?;
         file.set_arg("estimator", "--robot-config", &path(p))?;
     }
+    if let Some(p) = &args.files.ekf {
+        // Checked here too, for the same reason as the map below.
+        let _: omni_estimator::FilterConfig = omni_mecanum::config::load(p)?;
+        file.set_arg("estimator", "--ekf", &path(p))?;
+    }
     if let Some(p) = &args.files.map {
         // Load it here too: a bad map is one clear error before any process starts.
-        simulate::localization(&args.files)?;
+        simulate::localization(&args.files, Default::default())?;
         file.set_arg("simulator", "--map", &path(p))?;
         if args.files.slam {
             file.set_flag("estimator", "--slam")?;

@@ -26,7 +26,7 @@ use crate::BadInput;
 use crate::configs::{self, load_with_origin};
 use crate::plot::{self, TrajectoryPlot, TrajectorySample};
 use crate::run::StackFiles;
-use omni_estimator::{EkfConfig, SlamConfig};
+use omni_estimator::{FilterConfig, SlamConfig};
 use omni_landmarks::LandmarkMap;
 use omni_lockstep::{Localization, Lockstep, Outcome, Setup};
 use trajectory::{TrajectoryRow, trajectory_writer};
@@ -95,7 +95,9 @@ pub fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     if let Some(seed) = args.files.seed {
         plant.seed = seed;
     }
-    let localization = localization(&args.files)?;
+    let (filter, _): (FilterConfig, _) =
+        load_with_origin(args.files.ekf.as_deref(), configs::ESTIMATOR)?;
+    let localization = localization(&args.files, filter.slam)?;
 
     if let Some(dt) = args.dt {
         if !(dt.is_finite() && dt > 0.0 && dt <= 1.0) {
@@ -144,7 +146,7 @@ pub fn prepare(args: &Args) -> anyhow::Result<Prepared> {
             dt_s,
             initial: configs::parse_pose(&args.initial_pose)?,
             localization,
-            ekf: EkfConfig::default(),
+            ekf: filter.ekf,
         },
         max_steps,
         course_origin,
@@ -154,7 +156,7 @@ pub fn prepare(args: &Args) -> anyhow::Result<Prepared> {
 }
 
 /// What `--map` and `--slam` ask for.
-pub fn localization(files: &StackFiles) -> anyhow::Result<Localization> {
+pub fn localization(files: &StackFiles, slam: SlamConfig) -> anyhow::Result<Localization> {
     let Some(path) = &files.map else { return Ok(Localization::DeadReckoning) };
     let map: LandmarkMap = omni_mecanum::config::load(path)?;
     if map.is_empty() {
@@ -163,11 +165,7 @@ pub fn localization(files: &StackFiles) -> anyhow::Result<Localization> {
             path.display()
         )));
     }
-    Ok(if files.slam {
-        Localization::Slam { walls: map, slam: SlamConfig::default() }
-    } else {
-        Localization::Map(map)
-    })
+    Ok(if files.slam { Localization::Slam { walls: map, slam } } else { Localization::Map(map) })
 }
 
 /// What the per-waypoint count in the table and the JSON counts, and under which name.
