@@ -143,6 +143,6 @@ async fn the_estimator_fusing_the_camera_brings_the_robot_back_to_its_goal() {
     // The final target (2 cm, 1 deg), with room for the scheduling of a loaded machine.
     assert!(xy_m < 0.03 && th_rad < 2f64.to_radians(), "the truth ended at {end:?}");
     let log = stack.proc("estimator").unwrap().log();
-    assert!(log.contains("localizing against 6 landmarks"), "{log}");
+    assert!(log.contains("localizing against 7 landmarks"), "{log}");
     node.close("test").await;
 }
