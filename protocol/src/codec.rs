@@ -11,6 +11,7 @@ use thiserror::Error;
 use crate::cmd::{EStop, EStopRelease, TwistCmd, WheelDutyCmd};
 use crate::common::Header;
 use crate::keys::Topic;
+use crate::map::LandmarkMapState;
 use crate::plan::{Goal, GoalStatus};
 use crate::sense::LandmarkDetections;
 use crate::state::{BridgeStatus, PoseEstimate, WheelState};
@@ -19,8 +20,9 @@ use crate::state::{BridgeStatus, PoseEstimate, WheelState};
 /// memory, and the bytes of strings). Without a limit a crafted length prefix makes bincode
 /// try a huge allocation and abort the process (upstream bincode issue 764). Our largest
 /// message, a [`LandmarkDetections`] with its 64 detections, claims 3,360 bytes (16 header, 8
-/// capture stamp, 8 length, 52 per detection); a [`BridgeStatus`] with every text at its limit
-/// is under 1,100 bytes.
+/// capture stamp, 8 length, 52 per detection); a [`LandmarkMapState`] with its 64 landmarks
+/// 3,641 (16 header, 1 flag, 32 counts, 8 length, 56 per landmark); a [`BridgeStatus`] with
+/// every text at its limit is under 1,100 bytes.
 pub const DECODE_LIMIT_BYTES: usize = 4096;
 
 /// The MIME-like prefix of every Omni encoding string.
@@ -120,6 +122,7 @@ message!(
     Topic::SenseLandmarks,
     LandmarkDetections::check
 );
+message!(LandmarkMapState, "omni.LandmarkMapState", 1, Topic::StateMap, LandmarkMapState::check);
 
 /// Encodes a message: version byte, then bincode.
 pub fn encode<T: Message>(msg: &T) -> Vec<u8> {
@@ -184,6 +187,7 @@ pub enum AnyMessage {
     BridgeStatus(BridgeStatus),
     PoseEstimate(PoseEstimate),
     LandmarkDetections(LandmarkDetections),
+    LandmarkMapState(LandmarkMapState),
 }
 
 /// Calls `$body` with `$T` bound to the message type whose name is `$name`.
@@ -232,13 +236,17 @@ macro_rules! with_message_type {
                 type $T = $crate::LandmarkDetections;
                 $body
             }
+            n if n == <$crate::LandmarkMapState>::TYPE_NAME => {
+                type $T = $crate::LandmarkMapState;
+                $body
+            }
             _ => $otherwise,
         }
     }};
 }
 
 /// Every message type's name, for help texts.
-pub const TYPE_NAMES: [&str; 10] = [
+pub const TYPE_NAMES: [&str; 11] = [
     Goal::TYPE_NAME,
     GoalStatus::TYPE_NAME,
     TwistCmd::TYPE_NAME,
@@ -249,6 +257,7 @@ pub const TYPE_NAMES: [&str; 10] = [
     BridgeStatus::TYPE_NAME,
     PoseEstimate::TYPE_NAME,
     LandmarkDetections::TYPE_NAME,
+    LandmarkMapState::TYPE_NAME,
 ];
 
 macro_rules! any_from {
@@ -268,7 +277,8 @@ any_from!(
     WheelState,
     BridgeStatus,
     PoseEstimate,
-    LandmarkDetections
+    LandmarkDetections,
+    LandmarkMapState
 );
 
 impl AnyMessage {
@@ -294,6 +304,7 @@ impl AnyMessage {
             AnyMessage::WheelState(_) => WheelState::TYPE_NAME,
             AnyMessage::PoseEstimate(_) => PoseEstimate::TYPE_NAME,
             AnyMessage::LandmarkDetections(_) => LandmarkDetections::TYPE_NAME,
+            AnyMessage::LandmarkMapState(_) => LandmarkMapState::TYPE_NAME,
         }
     }
 
@@ -309,6 +320,7 @@ impl AnyMessage {
             AnyMessage::WheelState(m) => &m.header,
             AnyMessage::PoseEstimate(m) => &m.header,
             AnyMessage::LandmarkDetections(m) => &m.header,
+            AnyMessage::LandmarkMapState(m) => &m.header,
         }
     }
 }

@@ -155,10 +155,11 @@ pub enum Topic {
     StatePose,
     SimTruth,
     SenseLandmarks,
+    StateMap,
 }
 
 impl Topic {
-    pub const ALL: [Topic; 11] = [
+    pub const ALL: [Topic; 12] = [
         Topic::PlanGoal,
         Topic::PlanStatus,
         Topic::CmdTwist,
@@ -170,6 +171,7 @@ impl Topic {
         Topic::StatePose,
         Topic::SimTruth,
         Topic::SenseLandmarks,
+        Topic::StateMap,
     ];
 
     /// Whether the topic has one key per command source (`cmd/twist/<source>`).
@@ -191,6 +193,7 @@ impl Topic {
             Topic::StatePose => "state/pose",
             Topic::SimTruth => "sim/truth",
             Topic::SenseLandmarks => "sense/landmarks",
+            Topic::StateMap => "state/map",
         }
     }
 
@@ -264,7 +267,7 @@ impl FromStr for Key {
 
 /// Short names for a robot's topics on the command line: `omni echo pose` is
 /// `omni echo state/pose`.
-pub const ALIASES: [(&str, Topic); 11] = [
+pub const ALIASES: [(&str, Topic); 12] = [
     ("pose", Topic::StatePose),
     ("wheels", Topic::StateWheels),
     ("bridge", Topic::StateBridge),
@@ -276,6 +279,7 @@ pub const ALIASES: [(&str, Topic); 11] = [
     ("status", Topic::PlanStatus),
     ("truth", Topic::SimTruth),
     ("landmarks", Topic::SenseLandmarks),
+    ("map", Topic::StateMap),
 ];
 
 impl Topic {
@@ -417,6 +421,7 @@ mod tests {
         assert_eq!(key_arg("twist", RobotScope::Any).unwrap(), "omni/*/cmd/twist/*");
         assert_eq!(key_arg("bridge", one).unwrap(), "omni/rb5/state/bridge");
         assert_eq!(key_arg("landmarks", one).unwrap(), "omni/rb5/sense/landmarks");
+        assert_eq!(key_arg("map", one).unwrap(), "omni/rb5/state/map");
         assert_eq!(key_arg("state/pose", RobotScope::Any).unwrap(), "omni/*/state/pose");
         let err = key_arg("poze", one).unwrap_err().to_string();
         assert!(

@@ -1,10 +1,8 @@
 //! What the robot's sensors perceive: tag detections from a camera (`sense/landmarks`).
 
-use std::fmt;
-
-use serde::de::{Deserializer, Error as _, SeqAccess, Visitor};
 use serde::{Deserialize, Serialize};
 
+use crate::bounded::Bounded;
 use crate::codec::InvalidValue;
 use crate::common::{Header, finite};
 
@@ -45,9 +43,14 @@ pub struct LandmarkDetections {
     /// header's stamp): a detection published late belongs to the pose at this instant.
     pub capture_stamp_ns: u64,
     /// At most [`MAX_DETECTIONS`].
-    #[serde(deserialize_with = "at_most_max_detections")]
+    #[serde(deserialize_with = "crate::bounded::at_most")]
     #[cfg_attr(feature = "schema", schemars(length(max = 64)))]
     pub detections: Vec<Detection>,
+}
+
+impl Bounded for Detection {
+    const MAX: usize = MAX_DETECTIONS;
+    const PLURAL: &'static str = "detections";
 }
 
 impl LandmarkDetections {
@@ -83,31 +86,4 @@ impl LandmarkDetections {
         }
         Ok(())
     }
-}
-
-/// Reads the list without ever reserving room for more than [`MAX_DETECTIONS`], and refuses a
-/// longer one at its length prefix: a crafted length cannot make the decoder allocate.
-fn at_most_max_detections<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Detection>, D::Error> {
-    struct AtMost;
-    impl<'de> Visitor<'de> for AtMost {
-        type Value = Vec<Detection>;
-        fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-            write!(f, "at most {MAX_DETECTIONS} detections")
-        }
-        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
-            let hint = seq.size_hint().unwrap_or(0);
-            if hint > MAX_DETECTIONS {
-                return Err(A::Error::invalid_length(hint, &self));
-            }
-            let mut out = Vec::with_capacity(hint);
-            while let Some(detection) = seq.next_element()? {
-                if out.len() == MAX_DETECTIONS {
-                    return Err(A::Error::invalid_length(MAX_DETECTIONS + 1, &self));
-                }
-                out.push(detection);
-            }
-            Ok(out)
-        }
-    }
-    d.deserialize_seq(AtMost)
 }

@@ -104,6 +104,27 @@ proptest! {
                                       detections in prop::collection::vec(detection(), 0..=64)) {
         round_trip(LandmarkDetections { header: h, capture_stamp_ns, detections });
     }
+
+    #[test]
+    fn landmark_map_state_round_trip(h in header(), slam in any::<bool>(),
+                                     counts in any::<[u64; 4]>(),
+                                     landmarks in prop::collection::vec(map_landmark(), 0..=64)) {
+        let [used, rejected, unknown, too_late] = counts;
+        let counts = DetectionCounts { used, rejected, unknown, too_late };
+        round_trip(LandmarkMapState { header: h, slam, counts, landmarks });
+    }
+}
+
+fn map_landmark() -> impl Strategy<Value = MapLandmark> {
+    (any::<u32>(), finite(), finite(), finite(), 0.0f64..10.0, finite(), 0.0f64..10.0, any::<u32>())
+        .prop_map(|(id, x_m, y_m, yaw_rad, xx, xy, yy, detections)| MapLandmark {
+            id,
+            x_m,
+            y_m,
+            yaw_rad,
+            covariance: [xx, xy, yy],
+            detections,
+        })
 }
 
 fn detection() -> impl Strategy<Value = Detection> {
@@ -170,6 +191,32 @@ fn landmark_detections() -> LandmarkDetections {
                 sigma_range_m: 0.0,
                 sigma_bearing_rad: 0.0,
                 sigma_yaw_rad: 0.0,
+            },
+        ],
+    }
+}
+
+fn landmark_map_state() -> LandmarkMapState {
+    LandmarkMapState {
+        header: Header::new(3, 2_000_000_000),
+        slam: true,
+        counts: DetectionCounts { used: 120, rejected: 2, unknown: 1, too_late: 0 },
+        landmarks: vec![
+            MapLandmark {
+                id: 7,
+                x_m: 1.5,
+                y_m: -0.25,
+                yaw_rad: std::f64::consts::PI,
+                covariance: [0.0004, -0.0001, 0.0009],
+                detections: 100,
+            },
+            MapLandmark {
+                id: 300,
+                x_m: 0.0,
+                y_m: 2.0,
+                yaw_rad: -1.5,
+                covariance: [0.0; 3],
+                detections: 20,
             },
         ],
     }
@@ -278,9 +325,11 @@ fn each_type_has_its_own_topic() {
         BridgeStatus::TOPIC,
         PoseEstimate::TOPIC,
         LandmarkDetections::TOPIC,
+        LandmarkMapState::TOPIC,
     ];
     assert_eq!(TwistCmd::TOPIC.as_str(), "cmd/twist");
     assert_eq!(LandmarkDetections::TOPIC.as_str(), "sense/landmarks");
+    assert_eq!(LandmarkMapState::TOPIC.as_str(), "state/map");
     let mut unique = topics.to_vec();
     unique.sort();
     unique.dedup();
@@ -384,6 +433,69 @@ fn at_most_64_detections() {
     huge.extend_from_slice(&(1u64 << 60).to_le_bytes());
     let err = decode::<LandmarkDetections>(&huge).unwrap_err();
     assert!(err.to_string().contains("at most 64 detections"), "{err}");
+}
+
+#[test]
+fn wire_md_landmark_map_state_dump_is_exact() {
+    let bytes = encode(&landmark_map_state());
+    assert_eq!(hex(&wire_dump("LandmarkMapState")), hex(&bytes));
+    assert_eq!(LandmarkMapState::ENCODING, "application/x-omni-bincode;omni.LandmarkMapState/1");
+    let any = AnyMessage::decode(LandmarkMapState::ENCODING, &bytes).unwrap();
+    assert_eq!(any, AnyMessage::LandmarkMapState(landmark_map_state()));
+}
+
+#[test]
+fn bad_map_landmarks_are_refused_naming_the_field() {
+    let refused = |f: &dyn Fn(&mut MapLandmark), field: &str| {
+        let mut m = landmark_map_state();
+        f(&mut m.landmarks[1]);
+        let err = decode::<LandmarkMapState>(&encode(&m)).unwrap_err();
+        assert!(matches!(err, DecodeError::Invalid { .. }), "{err}");
+        assert!(err.to_string().contains(field), "{field}: {err}");
+    };
+    refused(&|l| l.x_m = f64::NAN, "landmarks.x_m");
+    refused(&|l| l.y_m = f64::INFINITY, "landmarks.y_m");
+    refused(&|l| l.yaw_rad = f64::NEG_INFINITY, "landmarks.yaw_rad");
+    refused(&|l| l.covariance[1] = f64::NAN, "landmarks.covariance");
+    refused(&|l| l.covariance[0] = -1e-6, "landmarks.covariance xx");
+    refused(&|l| l.covariance[2] = -1.0, "landmarks.covariance yy");
+    // A negative cross term is a covariance like any other.
+    let mut m = landmark_map_state();
+    m.landmarks[1].covariance = [0.01, -0.005, 0.01];
+    assert_eq!(decode::<LandmarkMapState>(&encode(&m)).unwrap(), m);
+}
+
+#[test]
+fn at_most_64_landmarks() {
+    let one = landmark_map_state().landmarks[0];
+    let mut m = landmark_map_state();
+    m.landmarks = vec![one; MAX_LANDMARKS];
+    // The largest a map can be: every varint at its widest.
+    m.landmarks.iter_mut().for_each(|l| {
+        l.id = u32::MAX;
+        l.detections = u32::MAX;
+    });
+    m.header = Header::new(u64::MAX, u64::MAX);
+    m.counts = DetectionCounts { used: u64::MAX, rejected: u64::MAX, unknown: 0, too_late: 0 };
+    let bytes = encode(&m);
+    assert!(bytes.len() <= DECODE_LIMIT_BYTES, "{} bytes", bytes.len());
+    assert_eq!(decode::<LandmarkMapState>(&bytes).unwrap(), m);
+
+    // One more: the check refuses it by name, and so does the decoder at the length prefix.
+    m.landmarks.push(one);
+    let err = omni_protocol::Message::validate(&m).unwrap_err().to_string();
+    assert!(err.contains("landmarks (count, at most 64) = 65"), "{err}");
+    let err = decode::<LandmarkMapState>(&encode(&m)).unwrap_err();
+    assert!(matches!(err, DecodeError::Malformed { .. }), "{err}");
+    assert!(err.to_string().contains("at most 64 landmarks"), "{err}");
+    // A length prefix claiming 2^60 landmarks, with nothing behind it: refused at once.
+    let mut huge = encode(&landmark_map_state());
+    // version, seq, stamp (fc + 4), slam, the four counts (one byte each): the length next.
+    huge.truncate(1 + 1 + 5 + 1 + 4);
+    huge.push(0xfd);
+    huge.extend_from_slice(&(1u64 << 60).to_le_bytes());
+    let err = decode::<LandmarkMapState>(&huge).unwrap_err();
+    assert!(err.to_string().contains("at most 64 landmarks"), "{err}");
 }
 
 #[test]

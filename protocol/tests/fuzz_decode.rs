@@ -79,8 +79,25 @@ fn random_bytes_never_panic_or_overallocate() {
     hammer::<EStopRelease>(8);
     hammer::<BridgeStatus>(9);
     hammer::<LandmarkDetections>(10);
+    hammer::<LandmarkMapState>(12);
     // In the same test: the allocation watch is global, a test beside it would disturb it.
     random_detection_lists(11);
+    random_landmark_lists(13);
+}
+
+/// Random bytes behind a valid start of a map (version, header, flag, counts, a length around
+/// 64), so the decoder gets as far as the landmarks themselves.
+fn random_landmark_lists(seed: u64) {
+    let mut rng = Rng(seed);
+    for _ in 0..100_000 {
+        let mut buf = vec![LandmarkMapState::VERSION, 1, 2, 1, 0, 0, 0, 0, (rng.next() % 70) as u8];
+        let len = (rng.next() % 400) as usize;
+        buf.extend((0..len).map(|_| rng.next() as u8));
+        LARGEST.store(0, Ordering::Relaxed);
+        let _ = decode::<LandmarkMapState>(&buf);
+        let largest = LARGEST.load(Ordering::Relaxed);
+        assert!(largest <= DECODE_LIMIT_BYTES, "decoding {len} bytes allocated {largest} bytes");
+    }
 }
 
 /// Random bytes behind a valid start of a detection list (version, header, stamp, a length

@@ -74,6 +74,7 @@ pub fn to_wire(msg: &AnyMessage) -> (Vec<u8>, &'static str) {
         AnyMessage::WheelState(m) => wire(m),
         AnyMessage::PoseEstimate(m) => wire(m),
         AnyMessage::LandmarkDetections(m) => wire(m),
+        AnyMessage::LandmarkMapState(m) => wire(m),
     }
 }
 

@@ -52,6 +52,11 @@ fn schemas_are_draft07_without_refs() {
     let detections = &seen["properties"]["detections"];
     assert_eq!(detections["maxItems"], 64, "{detections}");
     assert_eq!(detections["items"]["properties"]["range_m"]["type"], "number", "{detections}");
+    let map = json_schema_for("omni.LandmarkMapState").unwrap();
+    let landmarks = &map["properties"]["landmarks"];
+    assert_eq!(landmarks["maxItems"], 64, "{landmarks}");
+    assert_eq!(landmarks["items"]["properties"]["x_m"]["type"], "number", "{landmarks}");
+    assert_eq!(map["properties"]["counts"]["properties"]["rejected"]["type"], "integer", "{map}");
     assert!(json_schema_for("omni.Nope").is_none());
 }
 
@@ -94,6 +99,25 @@ fn json_round_trip_gives_the_exact_wire_bytes() {
                 sigma_range_m: 0.035,
                 sigma_bearing_rad: 0.0175,
                 sigma_yaw_rad: 0.0,
+            }],
+        }
+        .into(),
+        omni_protocol::LandmarkMapState {
+            header: Header::new(4, 1_200_000_000),
+            slam: true,
+            counts: omni_protocol::DetectionCounts {
+                used: 9,
+                rejected: 1,
+                unknown: 2,
+                too_late: 0,
+            },
+            landmarks: vec![omni_protocol::MapLandmark {
+                id: 3,
+                x_m: 1.05,
+                y_m: -0.1,
+                yaw_rad: 3.0,
+                covariance: [1.0e-4, -2.5e-5, 3.0e-4],
+                detections: 8,
             }],
         }
         .into(),

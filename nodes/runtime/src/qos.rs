@@ -58,7 +58,8 @@ impl Qos {
             | Topic::StateWheels
             | Topic::StateBridge
             | Topic::StatePose
-            | Topic::SimTruth => Qos::STATE,
+            | Topic::SimTruth
+            | Topic::StateMap => Qos::STATE,
         }
     }
 

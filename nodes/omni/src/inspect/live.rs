@@ -152,6 +152,34 @@ pub fn human(msg: &AnyMessage) -> String {
                 .collect();
             format!("capture_stamp_ns={} [{}]", m.capture_stamp_ns, seen.join(", "))
         }
+        AnyMessage::LandmarkMapState(m) => {
+            let marks: Vec<String> = m
+                .landmarks
+                .iter()
+                .map(|l| {
+                    // The larger of the two standard deviations along x and y: how well placed.
+                    let sd = l.covariance[0].max(l.covariance[2]).sqrt();
+                    format!(
+                        "id {} x={:.3} y={:.3} yaw={} sd={sd:.3} seen={}",
+                        l.id,
+                        l.x_m,
+                        l.y_m,
+                        deg(l.yaw_rad),
+                        l.detections
+                    )
+                })
+                .collect();
+            let c = m.counts;
+            format!(
+                "{} used={} rejected={} unknown={} too_late={} [{}]",
+                if m.slam { "slam" } else { "known map" },
+                c.used,
+                c.rejected,
+                c.unknown,
+                c.too_late,
+                marks.join(", ")
+            )
+        }
     };
     format!("seq={seq} {body}")
 }
@@ -290,6 +318,30 @@ mod tests {
             human(&msg),
             "seq=3 capture_stamp_ns=7 [id 4 range=1.250 bearing=-0.5000 (-28.6°), \
              id 5 range=1.250 bearing=-0.5000 (-28.6°)]"
+        );
+    }
+
+    #[test]
+    fn a_map_reads_as_counts_then_landmarks() {
+        use omni_protocol::{DetectionCounts, Header, LandmarkMapState, MapLandmark};
+        let msg: AnyMessage = LandmarkMapState {
+            header: Header::new(2, 9),
+            slam: true,
+            counts: DetectionCounts { used: 40, rejected: 2, unknown: 1, too_late: 0 },
+            landmarks: vec![MapLandmark {
+                id: 4,
+                x_m: 1.5,
+                y_m: -0.25,
+                yaw_rad: std::f64::consts::PI,
+                covariance: [0.0004, 0.0, 0.0001],
+                detections: 38,
+            }],
+        }
+        .into();
+        assert_eq!(
+            human(&msg),
+            "seq=2 slam used=40 rejected=2 unknown=1 too_late=0 \
+             [id 4 x=1.500 y=-0.250 yaw=3.1416 (180.0°) sd=0.020 seen=38]"
         );
     }
 }
