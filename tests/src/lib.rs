@@ -6,7 +6,8 @@
 //! * [`Stack`] picks a free port and a unique robot name, starts a router, and spawns nodes as
 //!   children that are killed on every path (drop), with their logs kept in files and printed
 //!   when a test fails.
-//! * [`eventually`] polls a condition with a deadline instead of sleeping.
+//! * [`eventually`] (and [`until`], async) polls a condition with a deadline instead of
+//!   sleeping.
 //! * A child that dies of a crash signal is reported with its core's backtrace ([`crash`]).
 //! * [`terminal::Terminal`] is a pty for interactive commands ([`spawn_on_terminal`]).
 //! * [`skip`]: a test that cannot run here says so visibly, and fails under CI.
@@ -110,6 +111,16 @@ pub fn eventually(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
     while !f() {
         assert!(Instant::now() < deadline, "timed out after {timeout:?} waiting for {what}");
         std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// [`eventually`] for async tests: polls `f` every 20 ms without blocking the runtime (the
+/// test's own Zenoh callbacks keep running); panics with `what` after `timeout`.
+pub async fn until(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
+    let deadline = tokio::time::Instant::now() + timeout;
+    while !f() {
+        assert!(tokio::time::Instant::now() < deadline, "timed out after {timeout:?}: {what}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }
 

@@ -17,20 +17,13 @@ use omni_protocol::Pose2;
 
 use crate::config::EkfConfig;
 use crate::ekf::{self, Belief, Measurement, Motion, Verdict};
+use crate::mapped::MappedLandmark;
 use crate::ring::Ring;
 
-/// What detections came to, since the start.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct LandmarkCounts {
-    /// Fused (as the newest re-propagation judged them).
-    pub used: u64,
-    /// Outside the Mahalanobis gate (outliers, wrong ids that are in the map).
-    pub rejected: u64,
-    /// Of an id not in the map.
-    pub unknown: u64,
-    /// Captured before anything that can be replayed.
-    pub too_late: u64,
-}
+/// What detections came to, since the start: used (as the newest re-propagation judged them),
+/// rejected by the gate, of an id not in the map (SLAM: waiting for confirmation), too late.
+/// The wire's counts (`state/map`), so the estimator and the message cannot disagree.
+pub use omni_protocol::DetectionCounts as LandmarkCounts;
 
 #[derive(Debug, Clone, Copy)]
 enum Step {
@@ -62,6 +55,8 @@ pub struct Fusion {
     cfg: EkfConfig,
     mount: CameraMount,
     landmarks: Vec<Landmark>,
+    /// Detections of each of `landmarks` used, as the newest re-propagation judged them.
+    used_of: Vec<u32>,
     belief: Belief,
     history: Ring<Interval>,
     stored: Ring<Stored>,
@@ -77,6 +72,7 @@ impl Fusion {
             cfg,
             mount: CameraMount::CENTRE,
             landmarks: Vec::new(),
+            used_of: Vec::new(),
             belief: Belief::new(initial, cfg.initial_sigma_xy_m, cfg.initial_sigma_theta_rad),
             history: Ring::with_capacity(cfg.history_len),
             stored: Ring::with_capacity(cfg.measurements_len),
@@ -88,13 +84,19 @@ impl Fusion {
     /// Localizes against `map`, seen by the camera on `mount`.
     pub fn with_landmarks(mut self, map: &LandmarkMap, mount: CameraMount) -> Self {
         self.landmarks = map.landmarks().collect();
+        self.used_of = vec![0; self.landmarks.len()];
         self.mount = mount;
         self
     }
 
     /// The same landmarks and mount with other numbers, started again at the current mean.
     pub fn reconfigured(self, cfg: EkfConfig) -> Self {
-        Self { mount: self.mount, landmarks: self.landmarks, ..Fusion::new(cfg, self.belief.mean) }
+        Self {
+            mount: self.mount,
+            landmarks: self.landmarks,
+            used_of: self.used_of,
+            ..Fusion::new(cfg, self.belief.mean)
+        }
     }
 
     /// Whether it has a map to localize against.
@@ -112,6 +114,25 @@ impl Fusion {
 
     pub fn counts(&self) -> LandmarkCounts {
         self.counts
+    }
+
+    /// The map's landmarks, each with the detections of it used (their covariance zero: the
+    /// map is known).
+    pub fn mapped(&self) -> impl Iterator<Item = MappedLandmark> + '_ {
+        self.landmarks.iter().zip(&self.used_of).map(|(&landmark, &detections)| MappedLandmark {
+            landmark,
+            cov_xy: [[0.0; 2]; 2],
+            detections,
+        })
+    }
+
+    /// Carries on the counts of an estimator that ran before (`state/map`): the totals, and
+    /// each landmark's used detections by id (`before`: id and count).
+    pub fn restore_counts(&mut self, counts: LandmarkCounts, before: &[(u32, u32)]) {
+        self.counts = counts;
+        for (l, n) in self.landmarks.iter().zip(&mut self.used_of) {
+            *n = before.iter().find(|(id, _)| *id == l.id).map_or(0, |&(_, c)| c);
+        }
     }
 
     /// The robot is at `pose` (uncertain by `cov`, else by the configured initial) as of
@@ -177,7 +198,7 @@ impl Fusion {
             // At (or after) the newest interval's end: the current belief is the state then.
             let (b, verdict) = self.fuse(&self.belief, m);
             self.belief = b;
-            self.count(None, verdict);
+            self.count(m.id, None, verdict);
             self.store(Stored { t_s: t, m: *m, verdict: Some(verdict) });
             return;
         }
@@ -219,15 +240,27 @@ impl Fusion {
         }
     }
 
-    fn count(&mut self, old: Option<Verdict>, new: Verdict) {
+    /// A detection of landmark `id` judged `new` (it was `old` in the previous pass).
+    fn count(&mut self, id: u32, old: Option<Verdict>, new: Verdict) {
+        let mut used = 0;
         match old {
-            Some(Verdict::Used) => self.counts.used -= 1,
+            Some(Verdict::Used) => {
+                self.counts.used -= 1;
+                used -= 1;
+            }
             Some(Verdict::Rejected) => self.counts.rejected -= 1,
             None => {}
         }
         match new {
-            Verdict::Used => self.counts.used += 1,
+            Verdict::Used => {
+                self.counts.used += 1;
+                used += 1;
+            }
             Verdict::Rejected => self.counts.rejected += 1,
+        }
+        let of = self.landmarks.iter().position(|l| l.id == id);
+        if let Some(n) = of.and_then(|i| self.used_of.get_mut(i)) {
+            *n = n.saturating_add_signed(used);
         }
     }
 
@@ -235,7 +268,7 @@ impl Fusion {
     fn refuse(&mut self, b: Belief, j: usize) -> Belief {
         let Some(s) = self.stored.get(j).copied() else { return b };
         let (next, verdict) = self.fuse(&b, &s.m);
-        self.count(s.verdict, verdict);
+        self.count(s.m.id, s.verdict, verdict);
         if let Some(slot) = self.stored.get_mut(j) {
             slot.verdict = Some(verdict);
         }

@@ -16,6 +16,7 @@ use omni_protocol::Pose2;
 use crate::config::EkfConfig;
 use crate::ekf::{self, Belief, Measurement, Motion};
 use crate::fusion::LandmarkCounts;
+use crate::mapped::MappedLandmark;
 use crate::slam::SlamConfig;
 
 /// The joint state (robot and landmarks) and its covariance, with the operations on it.
@@ -28,6 +29,8 @@ pub struct Joint {
     x: DVector<f64>,
     p: DMatrix<f64>,
     ids: Vec<u32>,
+    /// Detections fused into each of `ids` (the one that placed it included).
+    seen: Vec<u32>,
     /// Ids seen but not yet in the map, with their sightings.
     candidates: Vec<(u32, u32)>,
     /// P H^T and the gain of the detection being fused (scratch, allocated once).
@@ -47,6 +50,7 @@ impl Joint {
             x: DVector::zeros(n),
             p: DMatrix::zeros(n, n),
             ids: Vec::with_capacity(slam.max_landmarks),
+            seen: Vec::with_capacity(slam.max_landmarks),
             candidates: Vec::with_capacity(2 * slam.max_landmarks),
             pht: DMatrix::zeros(n, 3),
             gain: DMatrix::zeros(n, 3),
@@ -62,6 +66,7 @@ impl Joint {
         self.x.rows_mut(0, n).copy_from(&other.x.rows(0, n));
         self.p.view_mut((0, 0), (n, n)).copy_from(&other.p.view((0, 0), (n, n)));
         self.ids.clone_from(&other.ids);
+        self.seen.clone_from(&other.seen);
         self.candidates.clone_from(&other.candidates);
         self.counts = other.counts;
     }
@@ -78,8 +83,36 @@ impl Joint {
             b.cov = cov;
         }
         self.ids.clear();
+        self.seen.clear();
         self.candidates.clear();
         self.set_robot(&b);
+    }
+
+    /// Puts `l` into the map as a landmark of its own: its position covariance as given, its
+    /// yaw's variance `yaw_var` (rad^2), no correlation with the robot or the other landmarks
+    /// (what a restarted filter knows of a map it resumes: dropping the correlations can only
+    /// make the robot less certain of where it is relative to a landmark, never more).
+    /// `false` (nothing changed) when the id is mapped already or the state is full.
+    pub fn insert(&mut self, l: &MappedLandmark, yaw_var: f64) -> bool {
+        if self.ids.contains(&l.landmark.id) || self.ids.len() >= self.slam.max_landmarks {
+            return false;
+        }
+        let j = self.live();
+        let (x, y, yaw) = (l.landmark.x_m, l.landmark.y_m, wrap_angle(l.landmark.yaw_rad));
+        (self.x[j], self.x[j + 1], self.x[j + 2]) = (x, y, yaw);
+        self.p.view_mut((0, j), (j, 3)).fill(0.0);
+        self.p.view_mut((j, 0), (3, j)).fill(0.0);
+        let [[xx, xy], [_, yy]] = l.cov_xy;
+        let block = Matrix3::new(xx, xy, 0.0, xy, yy, 0.0, 0.0, 0.0, yaw_var);
+        self.p.fixed_view_mut::<3, 3>(j, j).copy_from(&block);
+        self.ids.push(l.landmark.id);
+        self.seen.push(l.detections);
+        true
+    }
+
+    /// Carries on the counts of a filter that ran before.
+    pub fn restore_counts(&mut self, counts: LandmarkCounts) {
+        self.counts = counts;
     }
 
     /// The robot's variances grow by `var` (x, y each; theta): motion lost.
@@ -127,8 +160,20 @@ impl Joint {
     /// A landmark's position covariance (x, y), m^2.
     pub fn landmark_cov(&self, id: u32) -> Option<[[f64; 2]; 2]> {
         let j = 3 + 3 * self.ids.iter().position(|&i| i == id)?;
+        Some(self.cov_xy(j))
+    }
+
+    fn cov_xy(&self, j: usize) -> [[f64; 2]; 2] {
         let p = &self.p;
-        Some([[p[(j, j)], p[(j, j + 1)]], [p[(j + 1, j)], p[(j + 1, j + 1)]]])
+        [[p[(j, j)], p[(j, j + 1)]], [p[(j + 1, j)], p[(j + 1, j + 1)]]]
+    }
+
+    /// The landmarks mapped so far with their position covariance and detections, in the
+    /// order first seen.
+    pub fn mapped(&self) -> impl Iterator<Item = MappedLandmark> + '_ {
+        self.landmarks().zip(&self.seen).enumerate().map(|(i, (landmark, &detections))| {
+            MappedLandmark { landmark, cov_xy: self.cov_xy(3 + 3 * i), detections }
+        })
     }
 
     /// The map built (what `--slam` writes and `--map` loads).
@@ -199,6 +244,7 @@ impl Joint {
         }
         self.p.fixed_view_mut::<3, 3>(j, j).copy_from(&((p_ll + p_ll.transpose()) * 0.5));
         self.ids.push(m.id);
+        self.seen.push(1);
         self.counts.used += 1;
     }
 
@@ -288,6 +334,9 @@ impl Joint {
         self.x[2] = wrap_angle(self.x[2]);
         for k in (3..n).step_by(3) {
             self.x[k + 2] = wrap_angle(self.x[k + 2]);
+        }
+        if let Some(seen) = self.seen.get_mut((j - 3) / 3) {
+            *seen = seen.saturating_add(1);
         }
         self.counts.used += 1;
     }

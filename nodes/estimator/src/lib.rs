@@ -40,7 +40,8 @@
 //! what the robot could have done over motion lost outright. [`Estimator::on_landmarks`] fuses
 //! detections of the map's landmarks ([`Estimator::with_landmarks`]) at the state they were
 //! captured at, however late (within the history kept). The pose carries the covariance.
-//! [`Estimator::with_slam`] runs EKF-SLAM ([`slam`]) instead: no map at the start.
+//! [`Estimator::with_slam`] runs EKF-SLAM ([`slam`]) instead: no map at the start; the map is
+//! published and resumed by a restarted estimator through [`mapped`].
 
 pub mod config;
 pub mod ekf;
@@ -49,6 +50,7 @@ pub mod fusion;
 pub mod gaps;
 mod joint;
 mod localize;
+pub mod mapped;
 mod rebaseline;
 mod ring;
 pub mod shell;
@@ -62,6 +64,7 @@ pub use ekf::{Belief, Measurement, Motion, Verdict};
 use filter::Filter;
 pub use fusion::{Fusion, LandmarkCounts};
 pub use gaps::Gaps;
+pub use mapped::{MapPacer, MapResumed, MappedLandmark};
 pub use rebaseline::Rebaseline;
 pub use slam::{Slam, SlamConfig};
 

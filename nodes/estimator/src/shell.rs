@@ -3,7 +3,10 @@
 //! restart or a cut link lost comes back from the publisher's cache; what cannot is a gap,
 //! logged) and a `state/pose` for each (an advanced publisher, stamped with the wheel state's
 //! stamp, so a restarted estimator knows where to pick up). With a map or SLAM, each frame of
-//! `sense/landmarks` is fused at its capture time and a corrected pose published at once.
+//! `sense/landmarks` is fused at its capture time and a corrected pose published at once, and
+//! the map with what the detections came to goes out on `state/map` when it changes
+//! ([`MapPacer`]). A restarted estimator resumes the map beside the pose (the newest
+//! `state/map` the bridge or the simulator keeps): SLAM its landmarks, either its counts.
 //!
 //! A detection's `capture_stamp_ns` must be on the clock of the wheel states' stamps: on the
 //! robot both are its wall clock (the bridge and the detector run there), in simulation both
@@ -13,11 +16,11 @@ use std::time::Duration;
 
 use anyhow::Result;
 use omni_protocol::codec::Message as _;
-use omni_protocol::{LandmarkDetections, Pose2, PoseEstimate, WheelState};
-use omni_runtime::{Delivery, History, Node, Recovery};
+use omni_protocol::{LandmarkDetections, LandmarkMapState, Pose2, PoseEstimate, WheelState};
+use omni_runtime::{Delivery, History, Node, Received, Recovery};
 use tracing::{info, warn};
 
-use crate::{Estimator, Measurement};
+use crate::{Estimator, MapPacer, MapResumed, Measurement};
 
 /// Where the estimator starts.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -55,7 +58,16 @@ pub async fn run(node: &Node, estimator: &mut Estimator, start: Start) -> Result
             live
         }
         Start::Resume { deadline, fallback } => {
-            match node.last_cached::<PoseEstimate>(deadline).await? {
+            // The map beside the pose, asked for at the same time: a cache answers both.
+            let wants_map = estimator.uses_landmarks();
+            let (last, map) = tokio::join!(node.last_cached::<PoseEstimate>(deadline), async {
+                if wants_map {
+                    node.last_cached::<LandmarkMapState>(deadline).await
+                } else {
+                    Ok(None)
+                }
+            });
+            match last? {
                 Some(last) => {
                     let (p, stamp_ns) = (last.msg.pose, last.msg.header.stamp_ns);
                     let through = last.msg.through.map_or_else(
@@ -74,10 +86,14 @@ pub async fn run(node: &Node, estimator: &mut Estimator, start: Start) -> Result
                     let wheels = node.advanced_subscriber(History::Last(depth)).await?;
                     drop(live);
                     estimator.resume(&last.msg, seconds(stamp_ns));
+                    resume_map(estimator, map?);
                     wheels
                 }
                 None => {
                     info!("no pose published before: starting at {}", show(fallback));
+                    if map.ok().flatten().is_some() {
+                        info!("a map is kept, but no pose: the map is not resumed without it");
+                    }
                     estimator.reset(fallback);
                     live
                 }
@@ -86,6 +102,19 @@ pub async fn run(node: &Node, estimator: &mut Estimator, start: Start) -> Result
     };
     let poses = node.advanced_publisher::<PoseEstimate>().await?;
     let mut detections = node.subscriber::<LandmarkDetections>().await?;
+    let maps = match estimator.uses_landmarks() {
+        true => Some(node.publisher::<LandmarkMapState>().await?),
+        false => None,
+    };
+    let clock = *node.clock();
+    let mut pacer = MapPacer::default();
+    // The map as it starts (the known map, or what was resumed): once, at once.
+    if let Some(maps) = &maps
+        && pacer.on_change(clock.now_s(), estimator.mapped_len(), estimator.landmark_counts())
+        && let Some(map) = estimator.map_state()
+    {
+        maps.put(map).await?;
+    }
     let mut measurements: Vec<Measurement> = Vec::with_capacity(omni_protocol::MAX_DETECTIONS);
     // The stamp of the newest wheel state integrated: a corrected pose is stamped with it too.
     let mut last_stamp_ns: Option<u64> = None;
@@ -94,8 +123,19 @@ pub async fn run(node: &Node, estimator: &mut Estimator, start: Start) -> Result
     tokio::pin!(shutdown);
     let (mut rebaselines, mut gaps) = (estimator.rebaselines(), estimator.gaps().count());
     loop {
+        // A change of the map held back by the pacer goes out when it is due.
+        let held = pacer.due_s().map(|t| Duration::from_secs_f64((t - clock.now_s()).max(0.0)));
         let delivery = tokio::select! {
             _ = &mut shutdown => return Ok(()),
+            () = tokio::time::sleep(held.unwrap_or_default()), if held.is_some() => {
+                if let Some(maps) = &maps
+                    && pacer.on_timer(clock.now_s())
+                    && let Some(map) = estimator.map_state()
+                {
+                    maps.put(map).await?;
+                }
+                continue;
+            }
             d = wheels.recv() => match d { Some(d) => d, None => return Ok(()) },
             frame = detections.recv() => {
                 let Some(frame) = frame else { return Ok(()) };
@@ -114,6 +154,13 @@ pub async fn run(node: &Node, estimator: &mut Estimator, start: Start) -> Result
                 measurements.extend(frame.msg.detections.iter().map(Measurement::from));
                 let pose = estimator.on_landmarks(seconds(frame.msg.capture_stamp_ns), &measurements);
                 poses.put_stamped(pose, stamp_ns).await?;
+                let (len, counts) = (estimator.mapped_len(), estimator.landmark_counts());
+                if let Some(maps) = &maps
+                    && pacer.on_change(clock.now_s(), len, counts)
+                    && let Some(map) = estimator.map_state()
+                {
+                    maps.put(map).await?;
+                }
                 continue;
             }
         };
@@ -165,5 +212,39 @@ pub async fn run(node: &Node, estimator: &mut Estimator, start: Start) -> Result
         }
         last_stamp_ns = Some(stamp_ns);
         poses.put_stamped(pose, stamp_ns).await?;
+    }
+}
+
+/// Takes back the map a previous estimator published (kept by the bridge or the simulator),
+/// and says what of it.
+fn resume_map(estimator: &mut Estimator, map: Option<Received<LandmarkMapState>>) {
+    let Some(map) = map else {
+        if estimator.uses_landmarks() {
+            info!("no map published before: the detection counts start at zero");
+        }
+        return;
+    };
+    let c = map.msg.counts;
+    let counts = format!(
+        "used {}, rejected {}, unknown {}, too late {}",
+        c.used, c.rejected, c.unknown, c.too_late
+    );
+    match estimator.resume_map(&map.msg) {
+        MapResumed::Landmarks { entered, of } => {
+            let ids: Vec<String> = map.msg.landmarks.iter().map(|l| l.id.to_string()).collect();
+            info!(
+                "resumed the SLAM map: {entered} of its {of} landmarks (ids {}), the detection \
+                 counts carried on ({counts})",
+                ids.join(", ")
+            );
+            if entered < of {
+                warn!("{} landmarks of the map kept could not be resumed", of - entered);
+            }
+        }
+        MapResumed::Counts => info!("resumed the detection counts ({counts})"),
+        MapResumed::Mismatch { slam } => {
+            let kept = if slam { "a SLAM map" } else { "a known map (--map)" };
+            warn!("the map kept is {kept}, not what this estimator runs: not resumed");
+        }
     }
 }

@@ -22,6 +22,7 @@ use crate::config::EkfConfig;
 use crate::ekf::{Belief, Measurement, Motion};
 use crate::fusion::LandmarkCounts;
 use crate::joint::Joint;
+use crate::mapped::MappedLandmark;
 use crate::ring::Ring;
 
 /// `[slam]`.
@@ -132,6 +133,24 @@ impl Slam {
         self.committed_s = at_s.filter(|t| t.is_finite());
     }
 
+    /// Resumes the map a previous filter published (`state/map`), after [`Slam::reset`] put the
+    /// robot where that filter left it: each landmark enters the state with its position
+    /// covariance, its yaw as uncertain as one detection makes it ([`EkfConfig::yaw_sigma_rad`]:
+    /// the map does not carry the yaw's), uncorrelated with the robot and the others
+    /// ([`Joint::insert`]); the detection counts carry on. Detections fused from then on refine
+    /// them as if they had been mapped here. Returns how many landmarks entered: not those
+    /// mapped already, those past [`SlamConfig::max_landmarks`], or those whose covariance no
+    /// filter can hold (negative variances, a correlation beyond 1, not finite).
+    pub fn resume_with(&mut self, landmarks: &[MappedLandmark], counts: LandmarkCounts) -> usize {
+        let yaw_var = self.config().yaw_sigma_rad.powi(2);
+        let entered =
+            landmarks.iter().filter(|l| l.is_sound() && self.committed.insert(l, yaw_var)).count();
+        self.committed.restore_counts(LandmarkCounts { too_late: 0, ..counts });
+        self.too_late = counts.too_late;
+        self.rebuild();
+        entered
+    }
+
     /// The motion over `(t0_s, t1_s]` is lost: the robot's covariance grows as in
     /// localization ([`crate::fusion::Fusion::lost`]), at once.
     pub fn lost(&mut self, t0_s: f64, t1_s: f64) {
@@ -205,6 +224,12 @@ impl Slam {
     /// A landmark's position covariance (x, y), m^2.
     pub fn landmark_cov(&self, id: u32) -> Option<[[f64; 2]; 2]> {
         self.head.landmark_cov(id)
+    }
+
+    /// The landmarks mapped so far with their position covariance and the detections fused,
+    /// in the order first seen (what `state/map` carries).
+    pub fn mapped(&self) -> impl Iterator<Item = MappedLandmark> + '_ {
+        self.head.mapped()
     }
 
     /// The map built (what `--slam` writes and `--map` loads).

@@ -3,21 +3,13 @@
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use omni_estimator::{EkfConfig, Estimator, Measurement, Motion, Slam, SlamConfig};
-use omni_landmarks::{
-    CameraMount, Landmark, incidence_rad, landmark_from, landmark_from_jacobians, observe,
-};
+use omni_landmarks::{Landmark, landmark_from, landmark_from_jacobians, observe};
 use omni_mecanum::{integrate_body_twist, wrap_angle};
 use omni_protocol::{Pose2, Twist2};
 
 mod common;
 
-use common::{G, Wheels};
-
-fn tag(id: u32, x_m: f64, y_m: f64, yaw_rad: f64) -> Landmark {
-    Landmark { id, x_m, y_m, yaw_rad, size_m: 0.16 }
-}
-
-const MOUNT: CameraMount = CameraMount { x_m: 0.08, y_m: 0.0, yaw_rad: 0.0 };
+use common::{G, MOUNT, Wheels, tag, view};
 
 #[test]
 fn the_inverse_models_jacobians_match_finite_differences() {
@@ -69,16 +61,6 @@ fn arena() -> Vec<Landmark> {
         tag(4, -0.7, 0.5, 0.0),
         tag(5, 1.7, -0.4, 2.5),
     ]
-}
-
-fn view(truth: Pose2, tags: &[Landmark]) -> Vec<Measurement> {
-    tags.iter()
-        .filter(|l| incidence_rad(truth, MOUNT, l) < 70f64.to_radians())
-        .map(|l| Measurement { id: l.id, obs: observe(truth, MOUNT, l), sigma: [0.0; 3] })
-        .filter(|m| {
-            m.obs.bearing_rad.abs() < 35f64.to_radians() && (0.15..2.5).contains(&m.obs.range_m)
-        })
-        .collect()
 }
 
 /// Drives the square with odometry that overestimates forward motion by `scale_fwd` and

@@ -1,6 +1,6 @@
 //! The bridge's Zenoh shell: `cmd/**` in, `state/wheels` and `state/bridge` out, the
 //! [`SerialBridge`] in between. `state/wheels` is an advanced (cached, recoverable) stream, and
-//! the newest `state/pose` is kept here for an estimator that restarts.
+//! the newest `state/pose` and `state/map` are kept here for an estimator that restarts.
 //!
 //! Commands are taken raw in Zenoh's own callback (no queue) and go straight to the bridge's
 //! intake (the one the simulator shares), which decodes them and writes at once when the link
@@ -55,6 +55,8 @@ pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
     // The newest pose the estimator published, for an estimator that restarts (its own
     // cache dies with it): beside the wheels, the process that outlives it.
     let _last_pose = node.keeper::<omni_protocol::PoseEstimate>().await?;
+    // And its map (EKF-SLAM's, or the detection counts against a known one).
+    let _last_map = node.keeper::<omni_protocol::LandmarkMapState>().await?;
     let statuses = node.publisher::<BridgeStatus>().await?;
     // Each report is stamped where it is made, right after its duties were written, and
     // published from here: the stamp says when the wheels were told, whenever it is sent.

@@ -2,7 +2,8 @@
 //! through the motor bridge's own intake (same decoding, sources, deadman, e-stop), publishing
 //! `state/wheels` (what the bridge would, through an advanced publisher whose cache lets the
 //! estimator recover what an outage lost), `state/bridge` and `sim/truth`. Like the bridge, it
-//! keeps the newest `state/pose` ([`omni_runtime::Keeper`]) for an estimator that restarts.
+//! keeps the newest `state/pose` and `state/map` ([`omni_runtime::Keeper`]) for an estimator
+//! that restarts.
 //!
 //! Like the bridge, it slows to an idle rate while the wheels are stopped and no command is
 //! being obeyed (a parked robot should cost next to nothing), and is back at full rate on the
@@ -18,7 +19,9 @@ use std::time::Duration;
 
 use anyhow::Result;
 use omni_mecanum::StatusPacer;
-use omni_protocol::{BridgeStatus, Header, LandmarkDetections, PoseEstimate, Topic, WheelState};
+use omni_protocol::{
+    BridgeStatus, Header, LandmarkDetections, LandmarkMapState, PoseEstimate, Topic, WheelState,
+};
 use omni_runtime::{Node, RateLimit};
 
 use crate::SimulatorCore;
@@ -50,6 +53,7 @@ pub async fn run(node: &Node, core: SimulatorCore, rate_hz: f64, idle_rate_hz: f
     };
     let wheels = node.advanced_publisher::<WheelState>().await?;
     let _last_pose = node.keeper::<PoseEstimate>().await?;
+    let _last_map = node.keeper::<LandmarkMapState>().await?;
     let statuses = node.publisher::<BridgeStatus>().await?;
     let truth = node.publisher_on::<PoseEstimate>(Topic::SimTruth).await?;
     let mut status_pacer = StatusPacer::new(StatusPacer::PERIOD_S);

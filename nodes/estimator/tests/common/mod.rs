@@ -1,11 +1,34 @@
-//! Test support shared by the estimator's test files: a wheel-state publisher.
+//! Test support shared by the estimator's test files: a wheel-state publisher, tags and an
+//! exact camera.
 
 #![allow(dead_code)]
 
+use omni_estimator::Measurement;
+use omni_landmarks::{CameraMount, Landmark, incidence_rad, observe};
 use omni_mecanum::Geometry;
-use omni_protocol::{Header, Twist2, WheelState};
+use omni_protocol::{Header, Pose2, Twist2, WheelState};
 
 pub const G: Geometry = Geometry::SEED;
+
+/// The camera 8 cm ahead of the centre, looking forward.
+pub const MOUNT: CameraMount = CameraMount { x_m: 0.08, y_m: 0.0, yaw_rad: 0.0 };
+
+/// A 16 cm tag.
+pub fn tag(id: u32, x_m: f64, y_m: f64, yaw_rad: f64) -> Landmark {
+    Landmark { id, x_m, y_m, yaw_rad, size_m: 0.16 }
+}
+
+/// What an exact camera on [`MOUNT`] sees from `truth`: the tags within 70 deg of face-on,
+/// 35 deg of the optical axis and 0.15-2.5 m.
+pub fn view(truth: Pose2, tags: &[Landmark]) -> Vec<Measurement> {
+    tags.iter()
+        .filter(|l| incidence_rad(truth, MOUNT, l) < 70f64.to_radians())
+        .map(|l| Measurement { id: l.id, obs: observe(truth, MOUNT, l), sigma: [0.0; 3] })
+        .filter(|m| {
+            m.obs.bearing_rad.abs() < 35f64.to_radians() && (0.15..2.5).contains(&m.obs.range_m)
+        })
+        .collect()
+}
 
 /// A publisher of wheel states as the bridge is one: its angles integrate every omega it held
 /// (`hold`) whether or not it published them.
