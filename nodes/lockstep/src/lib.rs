@@ -78,6 +78,9 @@ pub struct StepRow {
     pub t_s: f64,
     /// The estimator's pose at `t_s`, which the controller acted on.
     pub estimate: Pose2,
+    /// The estimate's covariance at `t_s`, the upper triangle xx, xy, xtheta, yy, ytheta,
+    /// thetatheta (`PoseEstimate.covariance`; m^2, m*rad, rad^2).
+    pub covariance: [f64; 6],
     /// The true pose at `t_s`.
     pub truth: Pose2,
     /// The controller's output, body frame.
@@ -241,6 +244,7 @@ impl Lockstep {
         let row = StepRow {
             t_s: t,
             estimate: estimate.pose,
+            covariance: estimate.covariance,
             truth: self.truth,
             twist: out.twist,
             duty: step.wheels.duty,

@@ -398,3 +398,34 @@ fn a_tick_allocates_nothing() {
         );
     }
 }
+
+/// Each row carries the covariance of the estimate the controller acted on (the plot draws its
+/// ellipses): with the landmarks the filter keeps it small; without, it only grows.
+#[test]
+fn rows_carry_the_estimates_covariance() {
+    let map: omni_landmarks::LandmarkMap = load(&configs().join("maps/closed-loop.toml")).unwrap();
+    let mut s = setup("default.toml", "closed-loop.toml", "realistic.toml");
+    let (_, open) = run(&s);
+    s.localization = Localization::Map(map);
+    let mut sim = Lockstep::new(&s);
+    let mut closed = Vec::new();
+    while let Some(row) = sim.tick() {
+        // The estimator's pose at the tick, unchanged by the wheel state stamped then.
+        assert_eq!(row.covariance, sim.estimator().estimate().covariance, "t {}", row.t_s);
+        closed.push(row);
+    }
+    let position_var = |r: &StepRow| r.covariance[0] + r.covariance[3];
+    for r in open.iter().chain(&closed) {
+        assert!(r.covariance.iter().all(|c| c.is_finite()), "{r:?}");
+        assert!(r.covariance[0] >= 0.0 && r.covariance[3] >= 0.0 && r.covariance[5] >= 0.0);
+    }
+    let (open_end, closed_end) = (open.last().unwrap(), closed.last().unwrap());
+    let closed_max = closed.iter().map(position_var).fold(0.0, f64::max);
+    assert!(position_var(open_end) > 0.0, "dead reckoning's covariance grows");
+    assert!(
+        position_var(closed_end) < 0.5 * position_var(open_end),
+        "closed {closed_max} at most, end {}; open end {}",
+        position_var(closed_end),
+        position_var(open_end)
+    );
+}

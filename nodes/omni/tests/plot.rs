@@ -42,11 +42,17 @@ fn course() -> TrajectoryPlot {
                 t_s,
                 estimate: p,
                 truth: Some(Pose2::new(p.x * 1.02, p.y * 0.98, p.theta)),
+                covariance: None,
             });
         }
         from = w;
     }
-    TrajectoryPlot { title: "seed course".into(), samples, waypoints: waypoints.to_vec() }
+    TrajectoryPlot {
+        title: "seed course".into(),
+        samples,
+        waypoints: waypoints.to_vec(),
+        ..Default::default()
+    }
 }
 
 fn png_rgb(path: &Path) -> (u32, u32, Vec<u8>) {
@@ -114,9 +120,10 @@ fn equal_aspect_one_metre_is_as_long_on_both_axes() {
             t_s: i as f64,
             estimate: Pose2::new(i as f64 * 0.05, 0.0, 0.0),
             truth: None,
+            covariance: None,
         })
         .collect();
-    let plot = TrajectoryPlot { title: "thin".into(), samples, waypoints: vec![] };
+    let plot = TrajectoryPlot { title: "thin".into(), samples, ..Default::default() };
     let dir = out_dir("aspect");
     let path = dir.join("thin.png");
     write_trajectory(&path, &plot).unwrap();

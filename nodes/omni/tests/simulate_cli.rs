@@ -281,3 +281,43 @@ fn slam_builds_a_map_that_loads_with_map() {
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("--map <FILE>"), "{}", stderr(&out));
 }
+
+/// The plot's landmark layers (the tags, the camera's field of view, the covariance ellipses;
+/// SLAM's estimates with `--slam`) are drawn with a map, and without one the plot has none.
+#[test]
+fn the_plot_draws_the_landmark_layers_only_with_a_map() {
+    let dir = scratch("layers");
+    let plot = |name: &str, extra: &[&str]| {
+        let svg = dir.join(name);
+        let base = [
+            "simulate",
+            "--course",
+            "configs/courses/closed-loop.toml",
+            "--plant",
+            "configs/plants/realistic.toml",
+            "--plot",
+            svg.to_str().unwrap(),
+        ];
+        let out = omni(&[&base[..], extra].concat());
+        assert!(out.status.success(), "{}", stderr(&out));
+        std::fs::read_to_string(&svg).unwrap()
+    };
+    let layers = ["camera field of view", "2-sigma position covariance", "landmarks ("];
+    let open = plot("open.svg", &[]);
+    for absent in layers.iter().chain(&["tag 1"]) {
+        assert!(!open.contains(absent), "{absent:?} without a map");
+    }
+    let closed = plot("closed.svg", &["--map", "configs/maps/closed-loop.toml"]);
+    for present in layers.iter().chain(&["landmarks (map)"]) {
+        assert!(closed.contains(present), "no {present:?} with a map");
+    }
+    for id in 1..=6 {
+        assert!(closed.contains(&format!("tag {id}")), "no tag {id} in the plot");
+    }
+    // The ellipses' colour: one path per second of the run (tens), and the legend's.
+    assert!(closed.matches("stroke=\"#9467BD\"").count() > 10);
+    assert!(!closed.contains("SLAM"));
+    let slam = plot("slam.svg", &["--map", "configs/maps/closed-loop.toml", "--slam"]);
+    assert!(slam.contains("landmarks (true)") && slam.contains("landmarks (SLAM estimate)"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

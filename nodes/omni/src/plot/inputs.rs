@@ -138,7 +138,7 @@ pub fn read_csv(path: &Path) -> anyhow::Result<(TrajectoryPlot, WheelPlot)> {
             _ => None,
         };
         let estimate = Pose2::new(row.x, row.y, row.theta);
-        trajectory.samples.push(TrajectorySample { t_s, estimate, truth });
+        trajectory.samples.push(TrajectorySample { t_s, estimate, truth, covariance: None });
         if let (true, Some(fl), Some(fr), Some(rl), Some(rr)) =
             (duty, row.duty_fl, row.duty_fr, row.duty_rl, row.duty_rr)
         {
@@ -243,7 +243,12 @@ impl PlotExtractor {
         let samples = if poses.is_empty() {
             truth
                 .iter()
-                .map(|&(t, p)| TrajectorySample { t_s: t, estimate: p, truth: None })
+                .map(|&(t, p)| TrajectorySample {
+                    t_s: t,
+                    estimate: p,
+                    truth: None,
+                    covariance: None,
+                })
                 .collect()
         } else {
             poses
@@ -252,6 +257,7 @@ impl PlotExtractor {
                     t_s: t,
                     estimate,
                     truth: nearest(&truth, t, 0.25),
+                    covariance: None,
                 })
                 .collect()
         };
@@ -259,6 +265,7 @@ impl PlotExtractor {
             title: format!("{title} ({robot})"),
             samples,
             waypoints: s.goals.into_iter().map(|(_, p)| p).collect(),
+            ..Default::default()
         };
         Ok((trajectory, wheels))
     }

@@ -4,14 +4,21 @@
 //! Input is an MCAP recording (`state/pose`, `sim/truth`, `plan/goal`, `state/wheels`) or the
 //! CSV of `omni simulate --trajectory` ([`inputs`]); output is SVG or PNG, chosen by the output
 //! file's extension ([`render`]). This file holds the pictures' data and the command line.
+//!
+//! With a landmark map (`omni simulate --map`, `omni demo --map`) the trajectory has optional
+//! layers ([`layers`]): the landmarks (and SLAM's estimates of them), the camera's field of
+//! view at a few poses, and 2-sigma ellipses of the estimate's position covariance.
 
 use std::path::PathBuf;
 
+use omni_landmarks::{CameraMount, Landmark};
 use omni_protocol::Pose2;
 
 use crate::BadInput;
 
+mod geometry;
 pub mod inputs;
+pub mod layers;
 pub mod render;
 #[cfg(test)]
 mod tests;
@@ -28,14 +35,38 @@ pub struct TrajectorySample {
     pub t_s: f64,
     pub estimate: Pose2,
     pub truth: Option<Pose2>,
+    /// The estimate's covariance (`PoseEstimate.covariance`: xx, xy, xtheta, yy, ytheta,
+    /// thetatheta); `None`: no ellipse here (a run without landmarks, a CSV).
+    pub covariance: Option<[f64; 6]>,
 }
 
-/// Everything the seed's Figure 2 shows.
+/// Everything the seed's Figure 2 shows, and the optional layers of a run with landmarks.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct TrajectoryPlot {
     pub title: String,
     pub samples: Vec<TrajectorySample>,
     pub waypoints: Vec<Pose2>,
+    /// The landmarks on the walls; empty: none drawn.
+    pub landmarks: Vec<LandmarkMark>,
+    /// The camera whose field of view is drawn at a few poses; `None`: none drawn.
+    pub camera: Option<CameraView>,
+}
+
+/// A landmark on the walls, and where SLAM put it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LandmarkMark {
+    pub truth: Landmark,
+    /// SLAM's estimate of its position, metres; `None` with a known map, or never mapped.
+    pub estimate: Option<[f64; 2]>,
+}
+
+/// What the camera can see: where it sits on the robot, its field of view (radians) and the
+/// detector's maximum range (metres).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraView {
+    pub mount: CameraMount,
+    pub fov_rad: f64,
+    pub max_range_m: f64,
 }
 
 /// One instant of the four wheels, order fl, fr, rl, rr.

@@ -1,15 +1,15 @@
 //! The seed's Figure 2: the trajectory as dots (estimate, and truth from the simulator),
-//! heading arrows, waypoints as stars, equal aspect.
+//! heading arrows, waypoints as stars, equal aspect; and with landmarks the [`super::layers`].
 
 use omni_protocol::Pose2;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::TrajectoryPlot;
 use super::render::{
     Drawing, ESTIMATE_COLOR, FONT, HEADING_COLOR, MAX_DOTS, TRUTH_COLOR, WAYPOINT_COLOR,
     decimals_for, text,
 };
+use super::{TrajectoryPlot, layers};
 
 pub(super) struct TrajectoryDrawing<'a>(pub(super) &'a TrajectoryPlot);
 
@@ -136,8 +136,16 @@ impl Drawing for TrajectoryDrawing<'_> {
 
         let estimates: Vec<Pose2> = plot.samples.iter().map(|s| s.estimate).collect();
         let truths: Vec<Pose2> = plot.samples.iter().filter_map(|s| s.truth).collect();
-        let all_points: Vec<(f64, f64)> =
-            estimates.iter().chain(&truths).chain(&plot.waypoints).map(|p| (p.x, p.y)).collect();
+        let landmarks = plot.landmarks.iter().flat_map(|l| {
+            std::iter::once((l.truth.x_m, l.truth.y_m)).chain(l.estimate.map(|[x, y]| (x, y)))
+        });
+        let all_points: Vec<(f64, f64)> = estimates
+            .iter()
+            .chain(&truths)
+            .chain(&plot.waypoints)
+            .map(|p| (p.x, p.y))
+            .chain(landmarks)
+            .collect();
         let Some(data) = Bounds::of(all_points.iter().copied()) else {
             return Err("no finite poses to plot".into());
         };
@@ -171,6 +179,7 @@ impl Drawing for TrajectoryDrawing<'_> {
             .draw()
             .map_err(text)?;
 
+        layers::draw_under(&mut chart, plot, &view)?;
         let stride = estimates.len().div_ceil(MAX_DOTS).max(1);
         if !estimates.is_empty() {
             chart
@@ -251,6 +260,7 @@ impl Drawing for TrajectoryDrawing<'_> {
                 });
         }
 
+        layers::draw_over(&mut chart, plot)?;
         chart
             .configure_series_labels()
             .position(legend_corner(&view, &all_points))

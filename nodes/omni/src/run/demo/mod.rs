@@ -14,6 +14,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
+use omni_landmarks::LandmarkMap;
 use omni_mecanum::config;
 use omni_planner::Planner;
 use omni_protocol::Pose2;
@@ -21,7 +22,7 @@ use omni_runtime::{CommonArgs, Node, ZenohArgs};
 use tokio::sync::mpsc;
 
 use crate::configs;
-use crate::plot::TrajectoryPlot;
+use crate::plot::{self, CameraView, TrajectoryPlot};
 use crate::run::launch::{self, LaunchFile, Outcome as LaunchOutcome};
 use crate::run::{StackFiles, proc_stats, simulate};
 use ui::Screen;
@@ -82,8 +83,8 @@ pub fn run(args: Args) -> Result<()> {
     let course = configs::course(args.files.course.as_deref())?;
     // Load every file here first: a typo is one clear error, before any process starts.
     configs::controller(args.files.controller.as_deref())?;
-    configs::plant(args.files.plant.as_deref())?;
-    configs::robot(args.robot_config.as_deref())?;
+    let plant = configs::plant(args.files.plant.as_deref())?;
+    let robot = configs::robot(args.robot_config.as_deref())?;
     let waypoints: Vec<_> = Planner::new(&course).goals().iter().map(|g| g.0).collect();
 
     let mut file: LaunchFile = config::parse("<built-in configs/launch/sim.toml>", SIM_LAUNCH)?;
@@ -103,9 +104,11 @@ pub fn run(args: Args) -> Result<()> {
         file.set_arg("simulator", "--robot-config", &path(p))?;
         file.set_arg("estimator", "--robot-config", &path(p))?;
     }
+    let mut map: Option<(LandmarkMap, CameraView)> = None;
     if let Some(p) = &args.files.map {
         // Load it here too: a bad map is one clear error before any process starts.
-        simulate::localization(&args.files)?;
+        let walls = simulate::localization(&args.files)?.walls().cloned();
+        map = walls.map(|w| (w, plot::layers::camera_view(&robot, &plant)));
         file.set_arg("simulator", "--map", &path(p))?;
         if args.files.slam {
             file.set_flag("estimator", "--slam")?;
@@ -168,9 +171,11 @@ pub fn run(args: Args) -> Result<()> {
         let watch = done_rx.try_recv().ok();
         match (outcome, watch) {
             (LaunchOutcome::Interrupted, _) => anyhow::bail!("interrupted"),
-            (_, Some(watch)) if watch.done() => finish(&watch, &waypoints, &args, started),
+            (_, Some(watch)) if watch.done() => {
+                finish(&watch, &waypoints, map.as_ref(), &args, started)
+            }
             (_, Some(watch)) => {
-                finish(&watch, &waypoints, &args, started)?;
+                finish(&watch, &waypoints, map.as_ref(), &args, started)?;
                 anyhow::bail!("the course did not finish within {:.0} s", args.timeout_s)
             }
             (_, None) => anyhow::bail!("the stack stopped before the course was done"),
@@ -195,14 +200,24 @@ fn child_logs(verbose: bool) -> mpsc::UnboundedSender<String> {
     tx
 }
 
-fn finish(watch: &Watch, waypoints: &[Pose2], args: &Args, started: Instant) -> Result<()> {
+/// `map`: the landmarks on the walls and the camera, for the plot's layers (SLAM's estimates
+/// are not drawn: the demo does not see them).
+fn finish(
+    watch: &Watch,
+    waypoints: &[Pose2],
+    map: Option<&(LandmarkMap, CameraView)>,
+    args: &Args,
+    started: Instant,
+) -> Result<()> {
     let outcome = watch.outcome();
     let wall_time_s = started.elapsed().as_secs_f64();
-    let plot = TrajectoryPlot {
+    let mut plot = TrajectoryPlot {
         title: "omni demo".into(),
         samples: watch.samples.clone(),
         waypoints: waypoints.to_vec(),
+        ..Default::default()
     };
+    plot::layers::add_map_layers(&mut plot, map.map(|(w, c)| (w, *c)), None);
     crate::plot::write_trajectory(&args.plot, &plot)
         .with_context(|| format!("writing the plot {}", args.plot.display()))?;
     if args.json {

@@ -88,6 +88,7 @@ impl Watch {
                         t_s: self.now_s(),
                         estimate: p.msg.pose,
                         truth: self.truth,
+                        covariance: Some(p.msg.covariance),
                     });
                 }
                 Some(t) = truths.recv() => {

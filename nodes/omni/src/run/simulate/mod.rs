@@ -236,6 +236,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     t_s: row.t_s,
                     estimate: row.estimate,
                     truth: Some(row.truth),
+                    covariance: Some(row.covariance),
                 });
             }
         },
@@ -255,7 +256,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .file_name()
             .map_or_else(|| origin.to_owned(), |n| n.to_string_lossy().into_owned());
         let title = format!("omni simulate: {name}");
-        plot::write_trajectory(path, &TrajectoryPlot { title, samples, waypoints })?;
+        let mut picture = TrajectoryPlot { title, samples, waypoints, ..Default::default() };
+        plot::layers::add_lockstep_layers(&mut picture, &prepared.setup, &outcome.landmarks);
+        plot::write_trajectory(path, &picture)?;
     }
 
     if let (Some(path), Some(map)) = (&args.write_map, &slam_map) {

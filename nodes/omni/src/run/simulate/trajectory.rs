@@ -77,6 +77,7 @@ mod tests {
         let row = StepRow {
             t_s: 0.05,
             estimate: Pose2::new(-0.1, 0.25, 1.0 / 3.0),
+            covariance: [1e-4, 0.0, 0.0, 1e-4, 0.0, 1e-3],
             truth: Pose2::new(-0.1, 0.25, 0.3333334),
             twist: Twist2::new(-0.3, 0.0, 0.0),
             duty: [-12, -12, -255, 7],
