@@ -1,6 +1,7 @@
 //! `omni demo --json` says what it counts: per waypoint the controller's status reports while
 //! driving (`statuses`), never `omni simulate`'s tick count under the same name, and no
-//! refusal count it does not know (issue 18).
+//! refusal count it does not know (issue 18). Its plot draws the map's layers (the tags, the
+//! camera's field of view, covariance ellipses) with `--map`, and none without (issue 14).
 
 use std::time::Duration;
 
@@ -44,5 +45,45 @@ fn the_demo_reports_statuses_and_nothing_it_does_not_know() {
     }
     // The total counts every status report, holds and dwell included.
     assert!(v["statuses"].as_u64().expect("total statuses") >= sum, "{v}");
+    let svg = std::fs::read_to_string(&plot).expect("the demo wrote its plot");
+    for layer in ["tag ", "camera field of view", "2-sigma position covariance", "landmarks ("] {
+        assert!(!svg.contains(layer), "{layer:?} in the plot of a run without a map");
+    }
+    let _ = std::fs::remove_file(&plot);
+}
+
+#[test]
+fn with_a_map_the_demo_plot_draws_the_tags_the_camera_and_the_covariance() {
+    let robot = unique_robot("demo-map");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let plot = workspace().join("target").join("omni-tests").join(format!("{robot}.svg"));
+    std::fs::create_dir_all(plot.parent().unwrap()).unwrap();
+    let (code, _out, err) = run(
+        &[
+            "demo",
+            "--no-record",
+            "--course",
+            "tests/data/short-course.toml",
+            "--map",
+            "configs/maps/closed-loop.toml",
+            "--plot",
+            plot.to_str().unwrap(),
+            "--robot",
+            &robot,
+            "--connect",
+            &endpoint,
+        ],
+        Duration::from_secs(120),
+    );
+    assert_eq!(code, Some(0), "omni demo failed:\n{err}");
+    let svg = std::fs::read_to_string(&plot).expect("the demo wrote its plot");
+    for id in 1..=6 {
+        assert!(svg.contains(&format!("tag {id}")), "no tag {id} in the plot");
+    }
+    for layer in ["camera field of view", "2-sigma position covariance", "landmarks (map)"] {
+        assert!(svg.contains(layer), "no {layer:?} in the plot");
+    }
+    // The ellipses' colour: the legend's and one a second of the estimator's `state/pose`.
+    assert!(svg.matches("stroke=\"#9467BD\"").count() > 3, "too few covariance ellipses");
     let _ = std::fs::remove_file(&plot);
 }
