@@ -110,8 +110,28 @@ pub(super) fn clip_segment(a: Point, b: Point, bounds: &Bounds) -> Option<(Point
             t1 = t1.min(q / p);
         }
     }
-    let at = |t: f64| (a.0 + t * dx, a.1 + t * dy);
+    // The ends exactly where not clipped (a + 1 * (b - a) is not always b).
+    let at = |t: f64| match t {
+        0.0 => a,
+        1.0 => b,
+        _ => (a.0 + t * dx, a.1 + t * dy),
+    };
     (t0 <= t1).then(|| (at(t0), at(t1)))
+}
+
+/// The parts of the polyline `points` inside `bounds`, each a polyline of its own (a part
+/// leaves the plot and another comes back in: two).
+pub(super) fn clip_polyline(points: &[Point], bounds: &Bounds) -> Vec<Vec<Point>> {
+    let mut out: Vec<Vec<Point>> = Vec::new();
+    for pair in points.windows(2) {
+        let Some((a, b)) = clip_segment(pair[0], pair[1], bounds) else { continue };
+        match out.last_mut() {
+            // Unclipped at its start: it goes on from where the last part ended.
+            Some(part) if a == pair[0] && part.last() == Some(&a) => part.push(b),
+            _ => out.push(vec![a, b]),
+        }
+    }
+    out
 }
 
 /// The indices of `times_s` (ascending) to mark: the first, then each one at least

@@ -12,7 +12,7 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use super::geometry::{
-    EllipseAxes, Point, clip_polygon, clip_segment, ellipse_axes, ellipse_points, every_interval,
+    EllipseAxes, Point, clip_polygon, clip_polyline, ellipse_axes, ellipse_points, every_interval,
     fov_wedge, spread,
 };
 use super::render::{FONT, text};
@@ -139,32 +139,30 @@ pub(super) fn draw_under<'a, DB: DrawingBackend + 'a>(
             EmptyElement::at((x, y))
                 + Polygon::new(vec![(0, 0), (20, -7), (20, 7)], FOV_COLOR.mix(0.25).filled())
         });
-    // The outline: apex, arc, apex, each segment clipped on its own.
+    // The outline: apex, arc, apex.
     let outline = FOV_COLOR.mix(0.45).stroke_width(1);
-    let segments = wedges.iter().flat_map(|w| {
+    let parts = wedges.iter().flat_map(|w| {
         let closed: Vec<Point> = w.iter().chain(w.first()).copied().collect();
-        let pieces: Vec<(Point, Point)> =
-            closed.windows(2).filter_map(|s| clip_segment(s[0], s[1], view)).collect();
-        pieces
+        clip_polyline(&closed, view)
     });
-    chart
-        .draw_series(segments.map(|(a, b)| PathElement::new(vec![a, b], outline)))
-        .map_err(text)?;
+    chart.draw_series(parts.map(|part| PathElement::new(part, outline))).map_err(text)?;
     Ok(())
 }
 
-/// Over the trajectory: the covariance ellipses, then the landmarks.
+/// Over the trajectory: the covariance ellipses (clipped to the plotted area: a lost robot's
+/// are large), then the landmarks.
 pub(super) fn draw_over<'a, DB: DrawingBackend + 'a>(
     chart: &mut Chart<'a, DB>,
     plot: &TrajectoryPlot,
+    view: &Bounds,
 ) -> Result<(), String> {
     let ellipses = ellipses(&plot.samples);
     if !ellipses.is_empty() {
         let style = ELLIPSE_COLOR.stroke_width(1);
+        let parts =
+            ellipses.iter().flat_map(|&(c, a)| clip_polyline(&ellipse_points(c, a, 40), view));
         chart
-            .draw_series(
-                ellipses.iter().map(|&(c, a)| PathElement::new(ellipse_points(c, a, 40), style)),
-            )
+            .draw_series(parts.map(|part| PathElement::new(part, style)))
             .map_err(text)?
             .label(ELLIPSE_LEGEND)
             .legend(move |(x, y)| {

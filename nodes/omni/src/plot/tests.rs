@@ -9,7 +9,8 @@ use plotters::prelude::SeriesLabelPosition;
 use omni_landmarks::{CameraMount, Landmark};
 
 use super::geometry::{
-    clip_polygon, clip_segment, ellipse_axes, ellipse_points, every_interval, fov_wedge, spread,
+    clip_polygon, clip_polyline, clip_segment, ellipse_axes, ellipse_points, every_interval,
+    fov_wedge, spread,
 };
 use super::inputs::nearest;
 use super::layers::{self, ELLIPSE_COLOR, ELLIPSE_LEGEND, FOV_COLOR, FOV_LEGEND};
@@ -151,6 +152,20 @@ fn clipping_keeps_what_is_inside_the_plot() {
 }
 
 #[test]
+fn a_polyline_is_clipped_into_the_parts_inside() {
+    let unit = Bounds { x: (0.0, 1.0), y: (0.0, 1.0) };
+    let inside = [(0.1, 0.1), (0.5, 0.2), (0.9, 0.9)];
+    assert_eq!(clip_polyline(&inside, &unit), vec![inside.to_vec()]);
+    // Out through the right side and back in: two parts, each ending on the side.
+    let zigzag = [(0.5, 0.2), (1.5, 0.2), (1.5, 0.8), (0.5, 0.8)];
+    assert_eq!(
+        clip_polyline(&zigzag, &unit),
+        vec![vec![(0.5, 0.2), (1.0, 0.2)], vec![(1.0, 0.8), (0.5, 0.8)]]
+    );
+    assert!(clip_polyline(&[(2.0, 2.0), (3.0, 3.0)], &unit).is_empty());
+}
+
+#[test]
 fn marks_every_interval_and_spread_evenly() {
     let times = (0..20).map(|k| k as f64 * 0.25);
     assert_eq!(every_interval(times, 1.0), vec![0, 4, 8, 12, 16]);
@@ -224,11 +239,11 @@ fn the_layers_are_in_the_svg_with_a_map_and_absent_without() {
         assert!(svg.contains(label), "no {label:?} in the SVG");
     }
     assert!(svg.contains("landmarks (SLAM estimate)"), "tag 7 was mapped");
-    // 11 ellipses and the legend's; a wedge per field of view drawn and the legend's, each
-    // wedge's two rays at least (its arc, 2.5 m away, is off this plot).
+    // 11 ellipses (inside the plot, one path each) and the legend's; a wedge per field of view
+    // drawn and the legend's, and each wedge's outline (its arc, 2.5 m away, is off this plot).
     assert_eq!(svg.matches(&stroke(ELLIPSE_COLOR)).count(), 12);
     assert_eq!(svg.matches(&fill(FOV_COLOR)).count(), layers::FOV_POSES + 1);
-    assert!(svg.matches(&stroke(FOV_COLOR)).count() >= 2 * layers::FOV_POSES);
+    assert!(svg.matches(&stroke(FOV_COLOR)).count() >= layers::FOV_POSES);
 
     // The same run without landmarks, camera or covariance: none of it.
     let mut bare = plot.clone();

@@ -260,7 +260,7 @@ impl Drawing for TrajectoryDrawing<'_> {
                 });
         }
 
-        layers::draw_over(&mut chart, plot)?;
+        layers::draw_over(&mut chart, plot, &view)?;
         chart
             .configure_series_labels()
             .position(legend_corner(&view, &all_points))
