@@ -7,28 +7,34 @@ use std::time::Duration;
 
 use omni_tests::{free_port, run, unique_robot, workspace};
 
-#[test]
-fn the_demo_reports_statuses_and_nothing_it_does_not_know() {
-    let robot = unique_robot("demo-json");
+/// `omni demo` on the short course with `extra` flags: its exit code, stdout and stderr, and
+/// the plot it wrote (SVG; empty when none).
+fn demo(prefix: &str, extra: &[&str]) -> (Option<i32>, String, String, String) {
+    let robot = unique_robot(prefix);
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let plot = workspace().join("target").join("omni-tests").join(format!("{robot}.svg"));
     std::fs::create_dir_all(plot.parent().unwrap()).unwrap();
-    let (code, out, err) = run(
-        &[
-            "demo",
-            "--json",
-            "--no-record",
-            "--course",
-            "tests/data/short-course.toml",
-            "--plot",
-            plot.to_str().unwrap(),
-            "--robot",
-            &robot,
-            "--connect",
-            &endpoint,
-        ],
-        Duration::from_secs(120),
-    );
+    let base = [
+        "demo",
+        "--no-record",
+        "--course",
+        "tests/data/short-course.toml",
+        "--plot",
+        plot.to_str().unwrap(),
+        "--robot",
+        &robot,
+        "--connect",
+        &endpoint,
+    ];
+    let (code, out, err) = run(&[&base[..], extra].concat(), Duration::from_secs(120));
+    let svg = std::fs::read_to_string(&plot).unwrap_or_default();
+    let _ = std::fs::remove_file(&plot);
+    (code, out, err, svg)
+}
+
+#[test]
+fn the_demo_reports_statuses_and_nothing_it_does_not_know() {
+    let (code, out, err, svg) = demo("demo-json", &["--json"]);
     assert_eq!(code, Some(0), "omni demo failed:\n{err}");
     let v: serde_json::Value = serde_json::from_str(out.trim()).expect("one JSON object");
     assert!(v.get("refused").is_none(), "the demo cannot know refusals yet: {v}");
@@ -45,38 +51,17 @@ fn the_demo_reports_statuses_and_nothing_it_does_not_know() {
     }
     // The total counts every status report, holds and dwell included.
     assert!(v["statuses"].as_u64().expect("total statuses") >= sum, "{v}");
-    let svg = std::fs::read_to_string(&plot).expect("the demo wrote its plot");
+    assert!(svg.contains("<svg"), "the demo wrote its plot");
     for layer in ["tag ", "camera field of view", "2-sigma position covariance", "landmarks ("] {
         assert!(!svg.contains(layer), "{layer:?} in the plot of a run without a map");
     }
-    let _ = std::fs::remove_file(&plot);
 }
 
 #[test]
 fn with_a_map_the_demo_plot_draws_the_tags_the_camera_and_the_covariance() {
-    let robot = unique_robot("demo-map");
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let plot = workspace().join("target").join("omni-tests").join(format!("{robot}.svg"));
-    std::fs::create_dir_all(plot.parent().unwrap()).unwrap();
-    let (code, _out, err) = run(
-        &[
-            "demo",
-            "--no-record",
-            "--course",
-            "tests/data/short-course.toml",
-            "--map",
-            "configs/maps/closed-loop.toml",
-            "--plot",
-            plot.to_str().unwrap(),
-            "--robot",
-            &robot,
-            "--connect",
-            &endpoint,
-        ],
-        Duration::from_secs(120),
-    );
+    let (code, _out, err, svg) = demo("demo-map", &["--map", "configs/maps/closed-loop.toml"]);
     assert_eq!(code, Some(0), "omni demo failed:\n{err}");
-    let svg = std::fs::read_to_string(&plot).expect("the demo wrote its plot");
+    assert!(svg.contains("<svg"), "the demo wrote its plot");
     for id in 1..=6 {
         assert!(svg.contains(&format!("tag {id}")), "no tag {id} in the plot");
     }
@@ -85,5 +70,4 @@ fn with_a_map_the_demo_plot_draws_the_tags_the_camera_and_the_covariance() {
     }
     // The ellipses' colour: the legend's and one a second of the estimator's `state/pose`.
     assert!(svg.matches("stroke=\"#9467BD\"").count() > 3, "too few covariance ellipses");
-    let _ = std::fs::remove_file(&plot);
 }
