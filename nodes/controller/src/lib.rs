@@ -85,6 +85,7 @@
 //! planner re-issues it under a new id, which the controller holds until the release).
 
 mod params;
+mod shaping;
 pub mod shell;
 
 /// The command source the controller speaks as (`cmd/twist/controller`; `robot.toml`
@@ -98,6 +99,7 @@ use omni_protocol::{
     BridgeStatus, Goal, GoalState, GoalStatus, Header, Hold, Pose2, PoseEstimate, Twist2,
 };
 pub use params::{Arrival, ControllerParams, Deadband, Gains, Limits, Rates, Reacquire};
+use shaping::{limit_change, seed_limit};
 
 /// One step's result.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -389,26 +391,4 @@ fn status(
     heading_error: f64,
 ) -> GoalStatus {
     GoalStatus { header: Header::default(), id, state, hold, distance, heading_error }
-}
-
-/// The seed's clamp: `|x| > max` -> `+-max`, `|x| < min` -> `+-min` (zero counts as negative,
-/// as in the seed's `v_min if v > 0 else -v_min`; with `min = 0` nothing is raised).
-fn seed_limit(x: f64, min: f64, max: f64) -> f64 {
-    if x.abs() > max {
-        if x > 0.0 { max } else { -max }
-    } else if x.abs() < min {
-        if x > 0.0 { min } else { -min }
-    } else {
-        x
-    }
-}
-
-/// Moves from `from` toward `to` by at most `max_linear` (on the velocity vector) and
-/// `max_angular`.
-fn limit_change(from: Twist2, to: Twist2, max_linear: f64, max_angular: f64) -> Twist2 {
-    let (dvx, dvy) = (to.vx - from.vx, to.vy - from.vy);
-    let dv = dvx.hypot(dvy);
-    let k = if dv > max_linear { max_linear / dv } else { 1.0 };
-    let dw = (to.wz - from.wz).clamp(-max_angular, max_angular);
-    Twist2::new(from.vx + dvx * k, from.vy + dvy * k, from.wz + dw)
 }
