@@ -102,14 +102,17 @@ async fn the_simulator_publishes_what_its_camera_sees_at_its_rate_and_latency() 
 
 /// The loop closed across processes: the simulator (realistic plant, its camera seeing the
 /// closed-loop map), the estimator localizing against the same map, the controller and the
-/// planner on the closed-loop course. Dead reckoning ends tens of centimetres from where it was
-/// sent on this plant (BENCHMARKS.md, "Closing the loop"); fused, the truth ends on the goal.
+/// planner on the closed-loop course, all with the plant's calibrated robot model (its dead
+/// zones: the controller widens its heading band to what the drive can stop in, and says so).
+/// Dead reckoning ends centimetres (uncalibrated: tens of centimetres) from where it was sent on
+/// this plant (BENCHMARKS.md, "Closing the loop"); fused, the truth ends on the goal.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_estimator_fusing_the_camera_brings_the_robot_back_to_its_goal() {
     let mut stack = Stack::new("closed-loop");
-    stack.node("simulator", &["--map", MAP, "--plant", PLANT]);
-    stack.node("estimator", &["--map", MAP]);
-    stack.node("controller", &[]);
+    let robot = ["--robot-config", "configs/plants/realistic-robot.toml"];
+    stack.node("simulator", &[&["--map", MAP, "--plant", PLANT][..], &robot].concat());
+    stack.node("estimator", &[&["--map", MAP][..], &robot].concat());
+    stack.node("controller", &robot);
     let course = "configs/courses/closed-loop.toml";
     stack.node("planner", &["--course", course, "--wait-for", "simulator,estimator,controller"]);
     let node = Node::start("watch", &stack.client_args()).await.unwrap();
@@ -144,5 +147,7 @@ async fn the_estimator_fusing_the_camera_brings_the_robot_back_to_its_goal() {
     assert!(xy_m < 0.03 && th_rad < 2f64.to_radians(), "the truth ended at {end:?}");
     let log = stack.proc("estimator").unwrap().log();
     assert!(log.contains("localizing against 7 landmarks"), "{log}");
+    let log = stack.proc("controller").unwrap().log();
+    assert!(log.contains("widens the arrival band"), "{log}");
     node.close("test").await;
 }

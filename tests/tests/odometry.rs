@@ -243,8 +243,11 @@ async fn a_router_restart_loses_no_wheel_state_in_the_recording() {
     // parked, so about ten samples).
     tokio::time::sleep(Duration::from_secs(2)).await;
     stack.router = spawn("router", &["router", "--listen", &stack.endpoint()], &[]);
-    until("wheel states after the outage", Duration::from_secs(20), || {
-        wheels.take_new().is_some_and(|r| r.msg.header.seq > at_kill + 15)
+    // The recorder reconnects and catches up on its own, not in step with this watcher (run 6
+    // of a loaded loop stopped it one sample short of what the watcher had seen): 10 samples
+    // (2 s) more than the recording must hold.
+    until("wheel states after the outage", Duration::from_secs(30), || {
+        wheels.take_new().is_some_and(|r| r.msg.header.seq > at_kill + 25)
     })
     .await;
     let rec = stack.proc("record").unwrap();

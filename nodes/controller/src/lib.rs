@@ -76,6 +76,7 @@
 //! course states how close is good enough for the task, the controller never stops sloppier
 //! than its own setting. The seed's courses carry the seed's 0.2 m / 0.3 rad, so with `seed.toml`
 //! (also 0.2 / 0.3) the seed is reproduced, and with `default.toml` the robot stops within 5 mm.
+//! Neither is tighter than the drive can stop ([`Controller::for_drive`], `resolution.rs`).
 //!
 //! # Holds
 //!
@@ -85,6 +86,7 @@
 //! planner re-issues it under a new id, which the controller holds until the release).
 
 mod params;
+mod resolution;
 mod shaping;
 pub mod shell;
 
@@ -95,11 +97,9 @@ pub const SOURCE: &str = "controller";
 use std::f64::consts::TAU;
 
 use omni_mecanum::{frames, wrap_angle};
-use omni_protocol::{
-    BridgeStatus, Goal, GoalState, GoalStatus, Header, Hold, Pose2, PoseEstimate, Twist2,
-};
+use omni_protocol::{BridgeStatus, Goal, GoalState, GoalStatus, Hold, Pose2, PoseEstimate, Twist2};
 pub use params::{Arrival, ControllerParams, Deadband, Gains, Limits, Rates, Reacquire};
-use shaping::{limit_change, seed_limit};
+use shaping::{Errors, limit_change, seed_limit, status};
 
 /// One step's result.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -131,6 +131,8 @@ pub struct Controller {
     /// The world-frame velocity output last step (the acceleration limiter's memory).
     last_world: Twist2,
     last_step_s: Option<f64>,
+    /// The tightest arrival the drive can stop in ([`Controller::for_drive`]); zero: any.
+    floor: Arrival,
 }
 
 impl Controller {
@@ -149,6 +151,7 @@ impl Controller {
             overridden: false,
             last_world: Twist2::ZERO,
             last_step_s: None,
+            floor: Arrival { xy_m: 0.0, theta_rad: 0.0 },
         }
     }
 
@@ -280,8 +283,9 @@ impl Controller {
             (direction - theta, goal.pose.theta - direction, goal.pose.theta - theta)
         };
 
-        let tol_xy = goal.tolerance.xy_m.min(self.params.arrival.xy_m);
-        let tol_theta = goal.tolerance.theta_rad.min(self.params.arrival.theta_rad);
+        let tol_xy = goal.tolerance.xy_m.min(self.params.arrival.xy_m).max(self.floor.xy_m);
+        let tol_theta =
+            goal.tolerance.theta_rad.min(self.params.arrival.theta_rad).max(self.floor.theta_rad);
         if dx.abs() < tol_xy && dy.abs() < tol_xy && dtheta.abs() < tol_theta {
             self.state = GoalState::Reached;
             self.reached_at_s.get_or_insert(now_s);
@@ -351,10 +355,13 @@ impl Controller {
         if now_s - reached_s > band.for_s {
             return false;
         }
+        // Never inside what the drive can stop in: a drive back would land as far off.
+        let (xy_m, theta_rad) =
+            (band.xy_m.max(2.0 * self.floor.xy_m), band.theta_rad.max(2.0 * self.floor.theta_rad));
         let dtheta = wrap_angle(goal.pose.theta - pose.theta);
-        (goal.pose.x - pose.x).abs() > band.xy_m
-            || (goal.pose.y - pose.y).abs() > band.xy_m
-            || dtheta.abs() > band.theta_rad
+        (goal.pose.x - pose.x).abs() > xy_m
+            || (goal.pose.y - pose.y).abs() > xy_m
+            || dtheta.abs() > theta_rad
     }
 
     fn seed_theta_or(&self, pose: Pose2) -> f64 {
@@ -365,30 +372,4 @@ impl Controller {
         self.last_world = Twist2::ZERO;
         ControllerOutput { twist: Twist2::ZERO, status }
     }
-}
-
-/// What the status reports: distance and wrapped heading error (whatever the mode).
-#[derive(Debug, Clone, Copy)]
-struct Errors {
-    rho: f64,
-    heading_error: f64,
-}
-
-impl Errors {
-    fn new(goal: &Goal, pose: Pose2) -> Self {
-        Self {
-            rho: (goal.pose.x - pose.x).hypot(goal.pose.y - pose.y),
-            heading_error: wrap_angle(goal.pose.theta - pose.theta),
-        }
-    }
-}
-
-fn status(
-    id: u32,
-    state: GoalState,
-    hold: Option<Hold>,
-    distance: f64,
-    heading_error: f64,
-) -> GoalStatus {
-    GoalStatus { header: Header::default(), id, state, hold, distance, heading_error }
 }

@@ -9,6 +9,7 @@
 use std::time::Duration;
 
 use anyhow::Result;
+use omni_mecanum::Slowest;
 use omni_protocol::{
     BridgeStatus, EStop, EStopRelease, Goal, GoalStatus, Header, PoseEstimate, SourceName, Twist2,
     TwistCmd,
@@ -24,8 +25,18 @@ use crate::{Controller, ControllerParams, SOURCE};
 /// only ever makes the output zero, which it already is).
 const IDLE_PERIOD: Duration = Duration::from_millis(200);
 
-pub async fn run(node: &Node, params: ControllerParams) -> Result<()> {
-    let mut controller = Controller::new(params);
+/// `slowest`: the drive's ([`omni_mecanum::DriveModel::slowest`]), so that the controller never
+/// stops tighter than it can.
+pub async fn run(node: &Node, params: ControllerParams, slowest: Slowest) -> Result<()> {
+    let mut controller = Controller::new(params).for_drive(slowest);
+    let floor = controller.drive_floor();
+    if floor.theta_rad > params.arrival.theta_rad || floor.xy_m > params.arrival.xy_m {
+        info!(
+            xy_m = floor.xy_m.max(params.arrival.xy_m),
+            theta_deg = floor.theta_rad.max(params.arrival.theta_rad).to_degrees(),
+            "the drive's slowest motion (its dead zones) widens the arrival band"
+        );
+    }
     let mut goals = node.latest::<Goal>().await?;
     let mut poses = node.latest::<PoseEstimate>().await?;
     let mut estops = node.subscriber::<EStop>().await?;

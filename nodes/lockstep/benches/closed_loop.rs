@@ -2,7 +2,9 @@
 //! many noise seeds, open loop (dead reckoning) against closed loop (the EKF and the camera),
 //! on the closed-loop course and map, on the seed's course in the 10 ft arena, and with the
 //! camera's detections 0.5 s late; then SLAM on the arena square driven twice; then the control
-//! steps per second with a map. Prints markdown tables for BENCHMARKS.md.
+//! steps per second with a map. The robot model is the realistic plant's, calibrated
+//! (configs/plants/realistic-robot.toml), with robot.toml as shipped (uncalibrated) beside it.
+//! Prints markdown tables for BENCHMARKS.md.
 //!
 //!   cargo bench -p omni-lockstep --bench closed_loop      (OMNI_BENCH_SEEDS=20 by default)
 
@@ -20,14 +22,28 @@ fn configs() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs")
 }
 
+/// The realistic plant's robot model, calibrated; and robot.toml as shipped (dead zones 0).
+const CALIBRATED: &str = "plants/realistic-robot.toml";
+const SHIPPED: &str = "robot.toml";
+
 fn setup(course: &str, initial: Pose2, localization: Localization, seed: u64) -> Setup {
+    setup_with(CALIBRATED, course, initial, localization, seed)
+}
+
+fn setup_with(
+    robot: &str,
+    course: &str,
+    initial: Pose2,
+    localization: Localization,
+    seed: u64,
+) -> Setup {
     let c = configs();
     let controller: omni_controller::ControllerParams =
         load(&c.join("controller/default.toml")).expect("controller");
     let mut plant: PlantConfig = load(&c.join("plants/realistic.toml")).expect("plant");
     plant.seed = seed;
     Setup {
-        robot: load(&c.join("robot.toml")).expect("robot"),
+        robot: load(&c.join(robot)).expect("robot"),
         dt_s: controller.dt_s,
         controller,
         course: load(&c.join("courses").join(course)).expect("course"),
@@ -97,25 +113,35 @@ fn compare(
 ) {
     println!("\n### {title}\n");
     println!(
-        "| seed | open: worst waypoint cm / deg | open: final cm / deg | closed: worst waypoint at arrival cm / deg | closed: worst waypoint settled cm / deg | closed: final cm / deg | detections used / rejected |"
+        "| seed | open, uncalibrated: worst waypoint / final cm | open: worst waypoint cm / deg | open: final cm / deg | closed: worst waypoint at arrival cm / deg | closed: worst waypoint settled cm / deg | closed: final cm / deg | detections used / rejected | closed, uncalibrated: worst settled cm / deg, final cm / deg |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
     let (mut ow, mut ca, mut cw, mut cwd, mut cf, mut cfd) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut uw, mut uwd, mut uf, mut ufd) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut uow = Vec::new();
     for seed in 1..=seeds {
         let open = Lockstep::new(&setup(course, initial, Localization::DeadReckoning, seed))
             .run(1_000_000, |_| {});
-        let mut s = setup(course, initial, Localization::Map(walls.clone()), seed);
-        if let Some(l) = latency_s {
-            s.plant.camera =
-                Some(PlantCamera { latency_s: l, ..s.plant.camera.unwrap_or_default() });
-        }
-        let closed = Lockstep::new(&s).run(1_000_000, |_| {});
+        let closed_with = |robot: &str| {
+            let mut s = setup_with(robot, course, initial, Localization::Map(walls.clone()), seed);
+            if let Some(l) = latency_s {
+                s.plant.camera =
+                    Some(PlantCamera { latency_s: l, ..s.plant.camera.unwrap_or_default() });
+            }
+            Lockstep::new(&s).run(1_000_000, |_| {})
+        };
+        let closed = closed_with(CALIBRATED);
+        let dead = setup_with(SHIPPED, course, initial, Localization::DeadReckoning, seed);
+        let uo = score(&Lockstep::new(&dead).run(1_000_000, |_| {}), initial);
+        let u = score(&closed_with(SHIPPED), initial);
         let open = score(&open, initial);
         let c = score(&closed, initial);
         let d = closed.detections.unwrap_or_default();
         println!(
-            "| {seed} | {:.1} / {:.1} | {:.1} / {:.1} | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} / {:.2} | {} / {} |",
+            "| {seed} | {:.1} / {:.1} | {:.1} / {:.1} | {:.1} / {:.1} | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} / {:.2} | {} / {} | {:.2} / {:.2}, {:.2} / {:.2} |",
+            uo.settled.0,
+            uo.last.0,
             open.settled.0,
             open.settled.1,
             open.last.0,
@@ -127,8 +153,17 @@ fn compare(
             c.last.0,
             c.last.1,
             d.used,
-            d.rejected + d.unknown + d.too_late
+            d.rejected + d.unknown + d.too_late,
+            u.settled.0,
+            u.settled.1,
+            u.last.0,
+            u.last.1
         );
+        uow.push(uo.settled.0);
+        uw.push(u.settled.0);
+        uwd.push(u.settled.1);
+        uf.push(u.last.0);
+        ufd.push(u.last.1);
         ow.push(open.settled.0);
         ca.push(c.arrival.0);
         cw.push(c.settled.0);
@@ -137,9 +172,10 @@ fn compare(
         cfd.push(c.last.1);
     }
     println!(
-        "\nOver {seeds} seeds: open loop worst waypoint p95 {:.1} cm (max {:.1}); closed loop worst waypoint at arrival p95 {:.2} cm (max {:.2}), settled p95 {:.2} cm (max {:.2} cm, {:.2} deg), final max {:.2} cm / {:.2} deg.",
+        "\nOver {seeds} seeds: open loop worst waypoint p95 {:.1} cm (max {:.1}; uncalibrated {:.1}); closed loop worst waypoint at arrival p95 {:.2} cm (max {:.2}), settled p95 {:.2} cm (max {:.2} cm, {:.2} deg), final max {:.2} cm / {:.2} deg.",
         p95(ow.clone()),
         max(&ow),
+        max(&uow),
         p95(ca.clone()),
         max(&ca),
         p95(cw.clone()),
@@ -147,6 +183,14 @@ fn compare(
         max(&cwd),
         max(&cf),
         max(&cfd)
+    );
+    println!(
+        "Uncalibrated (robot.toml as shipped), closed loop: worst waypoint settled p95 {:.2} cm (max {:.2} cm, {:.2} deg), final max {:.2} cm / {:.2} deg.",
+        p95(uw.clone()),
+        max(&uw),
+        max(&uwd),
+        max(&uf),
+        max(&ufd)
     );
 }
 

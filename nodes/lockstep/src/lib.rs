@@ -168,7 +168,8 @@ impl Lockstep {
         }
         Self {
             planner,
-            controller: Controller::new(setup.controller),
+            controller: Controller::new(setup.controller)
+                .for_drive(setup.robot.drive_model().slowest()),
             sim,
             estimator,
             dt_s: setup.dt_s,

@@ -299,6 +299,29 @@ fn the_realistic_plant_drifts_the_same_way_for_the_same_seed() {
     assert!(distance(d.final_truth, d.final_estimate) > 0.01);
 }
 
+/// The realistic plant driven by its calibrated model (dead zones 12-16, boosted): the smallest
+/// turn is 1.34 deg a tick, wider than the 0.5 deg arrival band across, and a controller that
+/// asked for 0.5 deg jumped across its goal forever (6 of 20 seeds on this course ran into the
+/// per-goal time limit). It stops within half a step instead, and every course finishes; with
+/// the dead reckoning's drift gone (the calibrated model believes what the wheels do) the robot
+/// ends near the goal even open loop.
+#[test]
+fn a_calibrated_robot_with_dead_zones_finishes_its_courses() {
+    for (course, seeds) in [("seed-sim.toml", 1..=4), ("closed-loop.toml", 1..=4)] {
+        for seed in seeds {
+            let mut s = setup("default.toml", course, "realistic.toml");
+            s.robot = load(&configs().join("plants/realistic-robot.toml")).unwrap();
+            s.plant.seed = seed;
+            let o = Lockstep::new(&s).run(100_000, |_| {});
+            assert!(o.completed, "{course}, seed {seed}: did not finish in {} s", o.sim_time_s);
+            let goals = o.waypoints.len() as f64;
+            assert!(o.sim_time_s < 12.0 * goals, "{course}, seed {seed}: {} s", o.sim_time_s);
+            let theta = wrap_angle(o.final_estimate.theta - o.waypoints.last().unwrap().goal.theta);
+            assert!(theta.abs() < 0.8f64.to_radians(), "{course}, seed {seed}: {theta} rad");
+        }
+    }
+}
+
 #[test]
 fn the_robot_config_is_the_seed_robot() {
     assert_eq!(setup("default.toml", "seed-sim.toml", "ideal.toml").robot, RobotConfig::seed());

@@ -45,6 +45,15 @@ impl DriveOutput {
     pub const STOP: DriveOutput = DriveOutput { duty: [0; 4], omega: [0.0; 4], scale: 1.0 };
 }
 
+/// The slowest body motion a drive carries out ([`DriveModel::slowest`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Slowest {
+    /// Forward (or sideways: the same four wheels), m/s.
+    pub linear_m_s: f64,
+    /// In place, rad/s.
+    pub angular_rad_s: f64,
+}
+
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum DriveError {
     #[error("twist has a non-finite component: vx={vx} vy={vy} wz={wz}")]
@@ -86,6 +95,24 @@ impl DriveModel {
         std::array::from_fn(|i| self.calibration[i].omega(duty[i]))
     }
 
+    /// The slowest motion the drive carries out, forward (m/s) and in place (rad/s): every wheel
+    /// at its first turning duty. A smaller request is raised to it (`boost`) or sent as zero
+    /// (`zero`), so nothing moves the robot less than this does in one command period. With the
+    /// dead zones of 0 that robot.toml ships with it is one duty step; calibrated, the dead zone.
+    pub fn slowest(&self) -> Slowest {
+        let along = |unit: Twist2| {
+            let omega = self.geometry.inverse(unit);
+            let duty = std::array::from_fn(|i| {
+                (omega[i].signum() as i16) * self.calibration[i].first_turning_duty()
+            });
+            self.geometry.forward(self.omega_of(duty))
+        };
+        Slowest {
+            linear_m_s: along(Twist2::new(1.0, 0.0, 0.0)).vx.abs(),
+            angular_rad_s: along(Twist2::new(0.0, 0.0, 1.0)).wz.abs(),
+        }
+    }
+
     /// (MegaPi port, duty on the wire) per wheel: the wiring signs applied.
     pub fn motor_commands(&self, duty: [i16; 4]) -> [(u8, i16); 4] {
         std::array::from_fn(|i| (self.wiring[i].port, duty[i] * i16::from(self.wiring[i].sign)))
@@ -110,6 +137,22 @@ mod tests {
             max_duty: 255,
             dead_zone_mode: DeadZoneMode::Boost,
         }
+    }
+
+    #[test]
+    fn the_slowest_motion_is_one_duty_step_or_the_dead_zone() {
+        // Uncalibrated (dead zone 0): one duty on every wheel.
+        let one = model(0.0).slowest();
+        let omega = WheelCalibration::SEED.gain_rad_s_per_duty;
+        assert!((one.linear_m_s - omega * 0.0305).abs() < 1e-12);
+        assert!((one.angular_rad_s - omega * 0.0305 / 0.1354).abs() < 1e-12);
+        // A dead zone of 14.5: duty 15, and the smallest request turns the robot that fast.
+        let m = model(14.5);
+        let s = m.slowest();
+        assert!((s.angular_rad_s - 15.0 * one.angular_rad_s).abs() < 1e-12);
+        // 0.05 rad/s is 1.6 duty on each wheel: boosted to 15.
+        let boosted = m.drive(Twist2::new(0.0, 0.0, 0.05)).unwrap();
+        assert!((m.geometry.forward(boosted.omega).wz - s.angular_rad_s).abs() < 1e-12);
     }
 
     #[test]

@@ -24,7 +24,7 @@ pub mod safety;
 pub mod se2;
 
 pub use calibration::{DeadZoneMode, WheelCalibration};
-pub use drive::{DriveError, DriveModel, DriveOutput, MotorWiring};
+pub use drive::{DriveError, DriveModel, DriveOutput, MotorWiring, Slowest};
 pub use intake::{Heard, Intake, StatusKey, StatusPacer};
 pub use kinematics::Geometry;
 pub use robot::{CameraConfig, RobotConfig, Safety};

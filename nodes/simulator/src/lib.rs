@@ -35,6 +35,10 @@ pub struct PlantWheel {
     /// True gain / nominal gain (1.03: the wheel turns 3 % faster than `robot.toml` believes).
     #[serde(default = "one")]
     pub gain_scale: f64,
+    /// The true gain, rad/s per duty, whatever `robot.toml` says (instead of `gain_scale`): a
+    /// plant that stays the same robot when the model is calibrated against it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gain_rad_s_per_duty: Option<f64>,
     /// The true dead zone, duty units; absent: `robot.toml`'s.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dead_zone_duty: Option<f64>,
@@ -42,7 +46,7 @@ pub struct PlantWheel {
 
 impl Default for PlantWheel {
     fn default() -> Self {
-        Self { gain_scale: 1.0, dead_zone_duty: None }
+        Self { gain_scale: 1.0, gain_rad_s_per_duty: None, dead_zone_duty: None }
     }
 }
 
@@ -99,6 +103,9 @@ pub struct PlantConfig {
     /// With a lag, each step is integrated in this many pieces (see [`Plant::step`]).
     #[serde(default = "default_lag_pieces")]
     pub lag_pieces: u32,
+    /// The true wheel radius and lx + ly (`[geometry]`); absent: `robot.toml`'s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub geometry: Option<Geometry>,
     #[serde(default)]
     pub wheels: PlantWheels,
     #[serde(default)]
@@ -121,6 +128,7 @@ impl Default for PlantConfig {
             seed: 0,
             motor_lag_s: 0.0,
             lag_pieces: default_lag_pieces(),
+            geometry: None,
             wheels: PlantWheels::default(),
             slip: Slip::default(),
             noise: Noise::default(),
@@ -152,6 +160,20 @@ impl Validate for PlantConfig {
                     format!("must be a positive number, got {}", w.gain_scale),
                 ));
             }
+            if let Some(g) = w.gain_rad_s_per_duty {
+                if !(g.is_finite() && g > 0.0) {
+                    return Err(Invalid::new(
+                        format!("wheels.{wheel}.gain_rad_s_per_duty"),
+                        format!("must be a positive number, got {g}"),
+                    ));
+                }
+                if w.gain_scale != 1.0 {
+                    return Err(Invalid::new(
+                        format!("wheels.{wheel}.gain_scale"),
+                        "give the true gain_rad_s_per_duty or a gain_scale of robot.toml's, not both",
+                    ));
+                }
+            }
             if let Some(dz) = w.dead_zone_duty {
                 finite_in(
                     &format!("wheels.{wheel}.dead_zone_duty"),
@@ -161,6 +183,16 @@ impl Validate for PlantConfig {
                     "0 <= dead zone < 255",
                 )?;
             }
+        }
+        if let Some(g) = self.geometry {
+            finite_in("geometry.wheel_radius_m", g.wheel_radius_m, 1e-3, 1.0, "0.001 <= r < 1 m")?;
+            finite_in(
+                "geometry.lx_plus_ly_m",
+                g.lx_plus_ly_m,
+                1e-3,
+                10.0,
+                "0.001 <= lx + ly < 10 m",
+            )?;
         }
         finite_in("slip.vx", self.slip.vx, 0.0, 1.0, "a fraction 0 <= slip < 1")?;
         finite_in("slip.vy", self.slip.vy, 0.0, 1.0, "a fraction 0 <= slip < 1")?;
@@ -234,13 +266,15 @@ impl Plant {
         let calibration = std::array::from_fn(|i| {
             let w = config.wheels.all()[i];
             WheelCalibration {
-                gain_rad_s_per_duty: nominal[i].gain_rad_s_per_duty * w.gain_scale,
+                gain_rad_s_per_duty: w
+                    .gain_rad_s_per_duty
+                    .unwrap_or(nominal[i].gain_rad_s_per_duty * w.gain_scale),
                 dead_zone_duty: w.dead_zone_duty.unwrap_or(nominal[i].dead_zone_duty),
             }
         });
         let s = config.slip;
         Self {
-            geometry: robot.geometry,
+            geometry: config.geometry.unwrap_or(robot.geometry),
             calibration,
             motor_lag_s: config.motor_lag_s,
             lag_pieces: config.lag_pieces.max(1),

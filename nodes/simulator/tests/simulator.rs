@@ -75,6 +75,63 @@ fn the_plant_has_its_own_gains_and_dead_zones() {
     assert_eq!(sim.plant().omega()[3], 0.0);
 }
 
+/// The realistic plant states its true robot, so that the model calibrated against it
+/// (configs/plants/realistic-robot.toml) drives the same robot: the same duties move it the
+/// same whichever robot.toml the simulator was given. The calibrated model then believes what
+/// the plant does, but for the slip its seed model has no parameter for (strafing).
+#[test]
+fn the_realistic_plant_is_the_same_robot_whatever_the_model_and_the_calibrated_model_fits_it() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    let shipped: RobotConfig = load(&dir.join("robot.toml")).unwrap();
+    let calibrated: RobotConfig = load(&dir.join("plants/realistic-robot.toml")).unwrap();
+    let plant = PlantConfig { noise: Default::default(), ..plant_file("realistic.toml") };
+    let run = |robot: &RobotConfig, duty: [i16; 4]| {
+        let mut p = Plant::new(robot, &plant, Pose2::default());
+        for _ in 0..40 {
+            p.step(duty, 0.05);
+        }
+        (p.pose(), p.omega())
+    };
+    // Forward and in place, fast enough that the lag has settled over most of the 2 s.
+    for duty in [[100, 100, 100, 100], [-100, 100, -100, 100], [15, 20, 17, 14]] {
+        let (a, wa) = run(&shipped, duty);
+        let (b, wb) = run(&calibrated, duty);
+        assert!(close(a, b, 1e-12) && wa == wb, "{duty:?}: {a:?} vs {b:?}");
+    }
+    // What each model believes the wheels do at those duties against what they do.
+    for (duty, forward) in [([100, 100, 100, 100], true), ([-100, 100, -100, 100], false)] {
+        let mut p = Plant::new(&shipped, &plant, Pose2::default());
+        for _ in 0..200 {
+            p.step(duty, 0.05);
+        }
+        let true_twist = p.body_twist();
+        let believed = |robot: &RobotConfig| {
+            let m = robot.drive_model();
+            robot.geometry.forward(m.omega_of(duty))
+        };
+        let (s, c) = (believed(&shipped), believed(&calibrated));
+        let (t, s, c) =
+            if forward { (true_twist.vx, s.vx, c.vx) } else { (true_twist.wz, s.wz, c.wz) };
+        assert!((c - t).abs() < 1e-5 * t.abs(), "calibrated {c} vs true {t}");
+        assert!((s - t).abs() > 0.01 * t.abs(), "the shipped model is off: {s} vs {t}");
+    }
+}
+
+#[test]
+fn a_plant_wheel_has_a_true_gain_or_a_scale_not_both() {
+    let err = parse::<PlantConfig>(
+        "p.toml",
+        "[wheels.fr]\ngain_rad_s_per_duty = 0.15\ngain_scale = 1.1\n",
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("wheels.fr.gain_scale"), "{err}");
+    assert!(err.to_string().contains("not both"), "{err}");
+    let err =
+        parse::<PlantConfig>("p.toml", "[geometry]\nwheel_radius_m = -1\nlx_plus_ly_m = 0.1\n")
+            .unwrap_err();
+    assert!(err.to_string().contains("geometry.wheel_radius_m"), "{err}");
+}
+
 #[test]
 fn motor_lag_follows_the_first_order_response() {
     let robot = RobotConfig::seed();

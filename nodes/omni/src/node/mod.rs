@@ -53,6 +53,10 @@ pub struct ControllerArgs {
     /// Controller parameters (default: the built-in configs/controller/default.toml).
     #[arg(long, value_name = "FILE")]
     pub controller: Option<PathBuf>,
+    /// The robot, for the slowest motion its drive makes (calibrated dead zones): the controller
+    /// never stops tighter than that (default: the built-in configs/robot.toml).
+    #[arg(long, value_name = "FILE")]
+    pub robot_config: Option<PathBuf>,
     #[command(flatten)]
     pub common: CommonArgs,
 }
@@ -60,8 +64,9 @@ pub struct ControllerArgs {
 pub fn run_controller(args: ControllerArgs) -> Result<()> {
     omni_runtime::logging::init();
     let params = configs::controller(args.controller.as_deref())?;
+    let slowest = configs::robot(args.robot_config.as_deref())?.drive_model().slowest();
     serve("controller", &args.common, |node| async move {
-        omni_controller::shell::run(&node, params).await.map(|()| node)
+        omni_controller::shell::run(&node, params, slowest).await.map(|()| node)
     })
 }
 

@@ -103,6 +103,7 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(p) = &args.robot_config {
         file.set_arg("simulator", "--robot-config", &path(p))?;
         file.set_arg("estimator", "--robot-config", &path(p))?;
+        file.set_arg("controller", "--robot-config", &path(p))?;
     }
     if let Some(p) = &args.files.ekf {
         // Checked here too, for the same reason as the map below.
