@@ -205,11 +205,12 @@ async fn estimator_killed_mid_rotation_and_restarted() {
 }
 
 /// The new controller picks the goal up again and starts from rest: its first twist is within
-/// one period of its acceleration limits (configs/controller/default.toml). The twists travel
-/// with congestion control Drop (the newest command wins), so on a loaded machine the first one
-/// may never reach this subscriber (a loop run saw 0.052 m/s, 0.155 rad/s first: the second
-/// step): the first one seen is within two periods, far below what the law asks mid-leg (up to
-/// 0.3 m/s and 40 deg/s), which a restart without the ramp would send at once.
+/// two periods of its acceleration limits (configs/controller/default.toml), as in `stack.rs`'s
+/// override test. Two, not one (a loop run saw 0.052 m/s, 0.155 rad/s first): a first step woken
+/// just after another ramps by less than the deadband and is sent as zero, so the next carries
+/// both steps' worth; and the twists travel with congestion control Drop, so on a loaded machine
+/// the first may not reach this subscriber at all. Both are far below what the law asks mid-leg
+/// (up to 0.3 m/s and 40 deg/s), which a restart without the ramp would send at once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn controller_killed_mid_course_and_restarted_resumes_without_a_jump() {
     let mut course = Course::start("fault-controller", COURSE).await;
