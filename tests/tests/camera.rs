@@ -145,6 +145,10 @@ async fn the_estimator_fusing_the_camera_brings_the_robot_back_to_its_goal() {
     );
     // The final target (2 cm, 1 deg), with room for the scheduling of a loaded machine.
     assert!(xy_m < 0.03 && th_rad < 2f64.to_radians(), "the truth ended at {end:?}");
+    // The planner heard the estimator's covariance: a settle ended on a converged estimate
+    // (the course's settle_sigma), not on its clock.
+    let log = planner.log();
+    assert!(log.contains("after its arrival, until the estimate sure to"), "{log}");
     let log = stack.proc("estimator").unwrap().log();
     assert!(log.contains("localizing against 7 landmarks"), "{log}");
     let log = stack.proc("controller").unwrap().log();

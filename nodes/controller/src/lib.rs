@@ -356,8 +356,9 @@ impl Controller {
             return false;
         }
         // Never inside what the drive can stop in: a drive back would land as far off.
+        let k = resolution::REACQUIRE_FLOORS;
         let (xy_m, theta_rad) =
-            (band.xy_m.max(2.0 * self.floor.xy_m), band.theta_rad.max(2.0 * self.floor.theta_rad));
+            (band.xy_m.max(k * self.floor.xy_m), band.theta_rad.max(k * self.floor.theta_rad));
         let dtheta = wrap_angle(goal.pose.theta - pose.theta);
         (goal.pose.x - pose.x).abs() > xy_m
             || (goal.pose.y - pose.y).abs() > xy_m

@@ -7,10 +7,15 @@
 //! period, wider than the default 0.5 deg arrival band on each side (1 deg across). The heading
 //! then jumps from +0.7 to -0.7 deg and back, and the course never finishes (measured on the
 //! lockstep with that model: dead reckoning, 20 of 20 seeds on each shipped course; fusing
-//! landmarks, 4 of 20 on the arena). With an arrival of
-//! at least half a step (and a margin) the goal is inside the band after at most one step from
-//! any error, the best stop a quantised drive can make: stopping there leaves at most half a
-//! step, and any further step leaves more.
+//! landmarks, 4 of 20 on the arena). With an arrival of at least half a step (and a margin) the
+//! goal is inside the band after at most one step from any error, the best stop a quantised
+//! drive can make: stopping there leaves at most half a step, and any further step leaves more.
+//!
+//! A reached goal is driven back to beyond 1.25 floors: the drive back ends inside the floor,
+//! and a step (1.8 floors) cannot carry it past 1.25 floors on the other side, so one drive back
+//! never starts another; the margin keeps the estimate's jitter at a stop from starting one.
+//! (Two floors, the first choice, let a landmark correction of up to 1.5 deg stand: the final
+//! heading missed 1 deg.)
 
 use omni_mecanum::Slowest;
 
@@ -19,10 +24,13 @@ use crate::{Arrival, Controller};
 /// Half a step, and 10 % for the motor's lag and the ripple of its speed.
 const HALF_STEP: f64 = 0.55;
 
+/// A reached goal is driven back to only beyond this many floors.
+pub(crate) const REACQUIRE_FLOORS: f64 = 1.25;
+
 impl Controller {
     /// Never stops tighter than `slowest` (the drive's, [`omni_mecanum::DriveModel::slowest`])
     /// moves in one period `dt_s`: the arrival on each axis is at least 0.55 of that step, and
-    /// a reached goal is driven back to only beyond two of these. With robot.toml's dead zones
+    /// a reached goal is driven back to only beyond 1.25 of these. With robot.toml's dead zones
     /// of 0 (one duty: 0.09 deg, 0.2 mm) this changes nothing.
     pub fn for_drive(mut self, slowest: Slowest) -> Self {
         let dt_s = self.params.dt_s;

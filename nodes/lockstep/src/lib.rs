@@ -215,6 +215,7 @@ impl Lockstep {
             }
         }
         self.controller.on_pose(&estimate, t);
+        self.planner.on_pose(&estimate.covariance);
         if let Some(status) = self.last_status {
             self.planner.on_status(&status, t);
         }

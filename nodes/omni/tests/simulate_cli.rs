@@ -128,16 +128,22 @@ fn trajectory_csv_and_plot() {
     let mut lines = text.lines();
     assert_eq!(
         lines.next(),
-        Some("t,x,y,theta,truth_x,truth_y,truth_theta,vx,vy,wz,duty_fl,duty_fr,duty_rl,duty_rr")
+        Some(
+            "t,x,y,theta,truth_x,truth_y,truth_theta,vx,vy,wz,duty_fl,duty_fr,duty_rl,duty_rr,\
+             sigma_xy_m,sigma_theta_rad"
+        )
     );
     let rows: Vec<Vec<f64>> =
         lines.map(|l| l.split(',').map(|f| f.parse::<f64>().unwrap()).collect()).collect();
     assert_eq!(rows.len() as u64, v["steps"].as_u64().unwrap(), "one row per step");
-    assert!(rows.iter().all(|r| r.len() == 14));
+    assert!(rows.iter().all(|r| r.len() == 16));
     assert_eq!(rows[0][0], 0.0);
     assert!((rows[1][0] - 0.05).abs() < 1e-9);
     // The first step drives toward (-0.4, 0): backward, duties all negative.
-    assert!(rows[0][7] < 0.0 && rows[0][10..].iter().all(|&d| d < 0.0), "{:?}", rows[0]);
+    assert!(rows[0][7] < 0.0 && rows[0][10..14].iter().all(|&d| d < 0.0), "{:?}", rows[0]);
+    // Dead reckoning from a start known to 1 cm: the sigma only grows.
+    assert_eq!((rows[0][14], rows[0][15]), (0.01, 0.017453));
+    assert!(rows.last().unwrap()[14] > 0.01);
     // Plotting is another module's job; the file is there and is an SVG.
     let plot = std::fs::read_to_string(&svg).unwrap();
     assert!(plot.contains("<svg"), "not an SVG");

@@ -8,7 +8,9 @@
 //! loop is reached (no dwell follows the very last waypoint: nothing comes after it). A course's
 //! `settle_s` (closing the loop with landmarks) holds every waypoint, the last one included, that
 //! long after it is first reached, and until the controller reports it reached again if a
-//! landmark correction sent it back.
+//! landmark correction sent it back. With `settle_sigma` the settle lasts until the estimate
+//! is that sure of the pose (fed to [`Planner::on_pose`]), or stops getting surer (nothing in
+//! view corrects it), or `settle_max_s` is up.
 //!
 //! A course file (`configs/courses/*.toml`) is a [`Course`], loaded with
 //! [`omni_mecanum::config::load`] so every error names the file, the key and the line.
@@ -148,6 +150,16 @@ pub struct Course {
     /// first `Reached` counts (the seed).
     #[serde(default)]
     pub settle_s: f64,
+    /// Closing the loop: after `settle_s`, hold on until the estimate is this sure of the pose
+    /// (its covariance's standard deviations), so that the stop ends on a converged estimate
+    /// whatever the detections' latency and rate. A waypoint is left earlier if the estimate
+    /// has not got surer since the arrival (no landmark in view: waiting would not help), and
+    /// at `settle_max_s` in any case. Unset: `settle_s` alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub settle_sigma: Option<SettleSigma>,
+    /// The longest a `settle_sigma` holds a waypoint after its first arrival, seconds.
+    #[serde(default = "default_settle_max_s")]
+    pub settle_max_s: f64,
     /// Run the course this many times: 1 once, 0 forever.
     #[serde(default = "one_u32")]
     pub loops: u32,
@@ -159,6 +171,31 @@ pub struct Course {
 
 fn one() -> f64 {
     1.0
+}
+
+fn default_settle_max_s() -> f64 {
+    10.0
+}
+
+/// How sure the estimate must be before a settle ends (a course's `settle_sigma`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SettleSigma {
+    /// The position's standard deviation along the covariance's longer axis, metres.
+    pub xy_m: f64,
+    /// The heading's standard deviation, radians.
+    pub theta_rad: f64,
+}
+
+impl SettleSigma {
+    /// (position along the longer axis, heading) standard deviations of a pose covariance
+    /// (the upper triangle xx, xy, xtheta, yy, ytheta, thetatheta): metres, radians.
+    pub fn of(covariance: &[f64; 6]) -> (f64, f64) {
+        let [xx, xy, _, yy, _, tt] = *covariance;
+        let half_gap = ((xx - yy) * 0.5).hypot(xy);
+        let larger = (xx + yy) * 0.5 + half_gap;
+        (larger.max(0.0).sqrt(), tt.max(0.0).sqrt())
+    }
 }
 
 fn one_u32() -> u32 {
@@ -195,6 +232,21 @@ impl Validate for Course {
                 return Err(Invalid::new(key, format!("must be a number >= 0, got {v}")));
             }
         }
+        if let Some(sigma) = self.settle_sigma {
+            ToleranceSpec { xy_m: sigma.xy_m, theta_rad: sigma.theta_rad }
+                .validate("settle_sigma")?;
+        }
+        // Without settle_sigma it is never read, so a course's settle_s alone can be anything.
+        let floor_s = if self.settle_sigma.is_some() { self.settle_s } else { 0.0 };
+        if !(self.settle_max_s.is_finite() && self.settle_max_s >= floor_s) {
+            return Err(Invalid::new(
+                "settle_max_s",
+                format!(
+                    "must be a number >= settle_s ({}), got {}",
+                    self.settle_s, self.settle_max_s
+                ),
+            ));
+        }
         self.tolerance.validate("tolerance")
     }
 }
@@ -228,6 +280,47 @@ pub struct PlannerOutput {
     pub count: usize,
     /// Loops completed before this one (0 in the first).
     pub loop_index: u32,
+    /// On the step that leaves a reached goal (or ends the course with it): which, and why.
+    pub left: Option<Left>,
+}
+
+/// A reached goal the planner moved on from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Left {
+    /// Its position in the course, 0-based.
+    pub index: usize,
+    /// How long it was held after its first arrival, seconds.
+    pub held_s: f64,
+    pub end: SettleEnd,
+}
+
+/// What ended the hold of a reached goal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SettleEnd {
+    /// Its dwell or `settle_s` (the course has no `settle_sigma`), or no hold at all.
+    Time,
+    /// The estimate was this sure (see [`SettleSigma::of`]): metres, radians.
+    Sure { xy_m: f64, theta_rad: f64 },
+    /// The estimate had got no surer since the arrival (no landmark corrected it).
+    NoSurer,
+    /// `settle_max_s` ran out first.
+    MaxTime,
+}
+
+impl fmt::Display for SettleEnd {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SettleEnd::Time => f.write_str("its dwell or settle time"),
+            SettleEnd::Sure { xy_m, theta_rad } => write!(
+                f,
+                "the estimate sure to {:.1} mm / {:.2} deg",
+                xy_m * 1e3,
+                theta_rad.to_degrees()
+            ),
+            SettleEnd::NoSurer => f.write_str("the estimate no surer than at the arrival"),
+            SettleEnd::MaxTime => f.write_str("settle_max_s"),
+        }
+    }
 }
 
 /// The planner core.
@@ -236,6 +329,8 @@ pub struct Planner {
     goals: Vec<(Pose2, Tolerance)>,
     dwell_s: f64,
     settle_s: f64,
+    settle_sigma: Option<SettleSigma>,
+    settle_max_s: f64,
     loops: u32,
     index: usize,
     loop_index: u32,
@@ -248,6 +343,10 @@ pub struct Planner {
     /// The controller's newest report on the active goal since then is `Reached` (not driving
     /// back to it).
     holding: bool,
+    /// The newest estimate's standard deviations (see [`SettleSigma::of`]), and theirs when
+    /// the active goal was first reached.
+    sigma: Option<(f64, f64)>,
+    sigma_at_reach: Option<(f64, f64)>,
     retry: bool,
     done: bool,
 }
@@ -262,6 +361,8 @@ impl Planner {
             goals,
             dwell_s: course.dwell_s,
             settle_s: course.settle_s,
+            settle_sigma: course.settle_sigma,
+            settle_max_s: course.settle_max_s,
             loops: course.loops,
             index: 0,
             loop_index: 0,
@@ -269,6 +370,8 @@ impl Planner {
             active: None,
             reached_at_s: None,
             holding: false,
+            sigma: None,
+            sigma_at_reach: None,
             retry: false,
         }
     }
@@ -310,8 +413,9 @@ impl Planner {
         match status.state {
             GoalState::Reached if self.reached_at_s.is_none() => {
                 self.reached_at_s = Some(now_s);
+                self.sigma_at_reach = self.sigma;
                 self.holding = true;
-                if goal.last && self.settle_s <= TIME_EPSILON_S {
+                if goal.last && self.settle_s <= TIME_EPSILON_S && self.settle_sigma.is_none() {
                     self.done = true;
                 }
             }
@@ -323,9 +427,16 @@ impl Planner {
         }
     }
 
+    /// The estimator's newest pose covariance (`PoseEstimate::covariance`): what a course's
+    /// `settle_sigma` waits on. All zeros (ground truth) is as sure as can be.
+    pub fn on_pose(&mut self, covariance: &[f64; 6]) {
+        self.sigma = Some(SettleSigma::of(covariance));
+    }
+
     /// The goal to pursue at `now_s`.
     pub fn step(&mut self, now_s: f64) -> PlannerOutput {
         let mut changed = false;
+        let mut left = None;
         if !self.done {
             if self.active.is_none() || std::mem::take(&mut self.retry) {
                 self.issue();
@@ -334,12 +445,18 @@ impl Planner {
                 && self.holding
             {
                 let last = self.active.is_some_and(|g| g.last);
-                if last && now_s - t >= self.settle_s - TIME_EPSILON_S {
-                    self.done = true;
-                } else if !last && now_s - t >= self.dwell_s.max(self.settle_s) - TIME_EPSILON_S {
-                    self.advance();
-                    self.issue();
-                    changed = true;
+                // The seed's dwell follows every waypoint but the last; a settle every one.
+                let hold_s = if last { self.settle_s } else { self.dwell_s.max(self.settle_s) };
+                let held_s = now_s - t;
+                if let Some(end) = self.settle_end(held_s, hold_s) {
+                    left = Some(Left { index: self.index, held_s, end });
+                    if last {
+                        self.done = true;
+                    } else {
+                        self.advance();
+                        self.issue();
+                        changed = true;
+                    }
                 }
             }
         }
@@ -350,6 +467,27 @@ impl Planner {
             index: self.index,
             count: self.goals.len(),
             loop_index: self.loop_index,
+            left,
+        }
+    }
+
+    /// Whether a goal reached `held_s` ago, to be held at least `hold_s`, may go, and why.
+    fn settle_end(&self, held_s: f64, hold_s: f64) -> Option<SettleEnd> {
+        if held_s < hold_s - TIME_EPSILON_S {
+            return None;
+        }
+        let Some(want) = self.settle_sigma else { return Some(SettleEnd::Time) };
+        match (self.sigma, self.sigma_at_reach) {
+            (Some((xy_m, theta_rad)), _) if xy_m <= want.xy_m && theta_rad <= want.theta_rad => {
+                Some(SettleEnd::Sure { xy_m, theta_rad })
+            }
+            // No surer than at the arrival: nothing in view corrects the estimate (dead
+            // reckoning, or no landmark from here), so holding on would only cost time.
+            (Some(now), Some(then)) if now.0 >= then.0 && now.1 >= then.1 => {
+                Some(SettleEnd::NoSurer)
+            }
+            // Getting surer, or no estimate heard: only settle_max_s ends it.
+            _ => (held_s >= self.settle_max_s - TIME_EPSILON_S).then_some(SettleEnd::MaxTime),
         }
     }
 
@@ -373,6 +511,7 @@ impl Planner {
             id => id,
         };
         self.reached_at_s = None;
+        self.sigma_at_reach = None;
         self.holding = false;
     }
 }

@@ -1,11 +1,12 @@
 //! The planner's Zenoh shell: publishes the active goal on change and again at 2 Hz (Zenoh does
 //! not replay history, so a controller started late still gets it), and advances on the
-//! controller's `plan/status`.
+//! controller's `plan/status`. It hears the estimator's `state/pose` for a course's
+//! `settle_sigma` (how sure the estimate is at a stop).
 
 use std::time::Duration;
 
 use anyhow::Result;
-use omni_protocol::{Goal, GoalStatus};
+use omni_protocol::{Goal, GoalStatus, PoseEstimate};
 use omni_runtime::Node;
 use tracing::info;
 
@@ -27,6 +28,7 @@ pub async fn run(node: &Node, course: &Course) -> Result<Finished> {
     let mut planner = Planner::new(course);
     let goals = node.publisher::<Goal>().await?;
     let mut statuses = node.subscriber::<GoalStatus>().await?;
+    let mut poses = node.subscriber::<PoseEstimate>().await?;
     let clock = *node.clock();
     let mut resend = tokio::time::interval(RESEND_PERIOD);
     resend.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -40,8 +42,16 @@ pub async fn run(node: &Node, course: &Course) -> Result<Finished> {
                 planner.on_status(&status.msg, clock.at_s(status.received));
                 false
             }
+            Some(pose) = poses.recv() => {
+                planner.on_pose(&pose.msg.covariance);
+                false
+            }
         };
         let out = planner.step(clock.now_s());
+        if let Some(left) = out.left {
+            let (n, held_s, end) = (left.index + 1, left.held_s, left.end);
+            info!("goal {n}/{} held {held_s:.1} s after its arrival, until {end}", out.count);
+        }
         if let Some(goal) = out.goal
             && (out.changed || resend_now)
         {

@@ -5,7 +5,7 @@ mod support;
 use std::path::Path;
 
 use omni_mecanum::config::{ConfigError, load, parse};
-use omni_planner::{Course, Planner, ToleranceSpec};
+use omni_planner::{Course, Left, Planner, SettleEnd, SettleSigma, ToleranceSpec};
 use omni_protocol::{GoalState, Pose2};
 use support::status;
 
@@ -181,6 +181,85 @@ fn settle_holds_every_goal_the_last_one_too_and_waits_out_a_drive_back() {
     assert!(p.step(1.0).done);
     let bad = course("waypoints = [[0, 0, 0]]\nsettle_s = -1\n").unwrap_err();
     assert!(bad.to_string().starts_with("course.toml:2: settle_s: must be a number >= 0"), "{bad}");
+}
+
+/// A pose covariance with `sigma_m` on both axes and `sigma_rad` on the heading.
+fn covariance(sigma_m: f64, sigma_rad: f64) -> [f64; 6] {
+    [sigma_m * sigma_m, 0.0, 0.0, sigma_m * sigma_m, 0.0, sigma_rad * sigma_rad]
+}
+
+const SURE: &str = "waypoints = [[1, 0, 0], [2, 0, 0]]\nsettle_s = 1.0\n\
+                    settle_sigma = { xy_m = 0.005, theta_rad = 0.005 }\nsettle_max_s = 4.0\n";
+
+#[test]
+fn settle_sigma_holds_until_the_landmarks_have_pinned_the_estimate_down() {
+    let mut p = Planner::new(&course(SURE).unwrap());
+    let first = p.step(0.0).goal.unwrap();
+    p.on_pose(&covariance(0.02, 0.02));
+    p.on_status(&status(first.id, GoalState::Reached), 1.0);
+    // Past settle_s, the detections are still averaging the estimate down: held.
+    p.on_pose(&covariance(0.008, 0.004));
+    assert!(!p.step(2.5).changed);
+    // Sure enough on the position but not yet on the heading: held.
+    p.on_pose(&covariance(0.004, 0.006));
+    assert!(!p.step(2.8).changed);
+    p.on_pose(&covariance(0.004, 0.004));
+    let out = p.step(3.0);
+    assert!(out.changed && out.goal.unwrap().id == first.id + 1);
+    let sure = SettleEnd::Sure { xy_m: 0.004, theta_rad: 0.004 };
+    assert_eq!(out.left, Some(Left { index: 0, held_s: 2.0, end: sure }));
+    assert_eq!(sure.to_string(), "the estimate sure to 4.0 mm / 0.23 deg");
+    // Not sooner than settle_s however sure: the drive back has that long to happen.
+    let last = out.goal.unwrap();
+    p.on_status(&status(last.id, GoalState::Reached), 3.0);
+    assert!(!p.step(3.5).done);
+    assert!(p.step(4.0).done);
+}
+
+#[test]
+fn settle_sigma_moves_on_when_nothing_corrects_the_estimate_and_at_settle_max_s() {
+    // Dead reckoning (no tag in view): the estimate gets no surer at the stop, so holding on
+    // would not help: the settle ends with settle_s.
+    let mut p = Planner::new(&course(SURE).unwrap());
+    let first = p.step(0.0).goal.unwrap();
+    p.on_pose(&covariance(0.03, 0.02));
+    p.on_status(&status(first.id, GoalState::Reached), 1.0);
+    p.on_pose(&covariance(0.031, 0.021));
+    assert!(!p.step(1.9).changed);
+    assert_eq!(p.step(2.0).left.map(|l| l.end), Some(SettleEnd::NoSurer));
+    // Getting surer, but too slowly: settle_max_s (4 s after the arrival) ends it.
+    let mut p = Planner::new(&course(SURE).unwrap());
+    let first = p.step(0.0).goal.unwrap();
+    p.on_pose(&covariance(0.03, 0.02));
+    p.on_status(&status(first.id, GoalState::Reached), 1.0);
+    p.on_pose(&covariance(0.02, 0.01));
+    assert!(!p.step(4.9).changed);
+    assert_eq!(p.step(5.0).left.map(|l| l.end), Some(SettleEnd::MaxTime));
+    // No estimate heard at all: settle_max_s too.
+    let mut p = Planner::new(&course(SURE).unwrap());
+    let first = p.step(0.0).goal.unwrap();
+    p.on_status(&status(first.id, GoalState::Reached), 1.0);
+    assert!(!p.step(4.9).changed && p.step(5.0).changed);
+}
+
+#[test]
+fn settle_sigma_reads_the_longer_axis_and_bad_values_name_their_key() {
+    // 2 cm along a diagonal, 1 mm across it: the longer axis counts, whatever its direction.
+    let (a, b) = (0.02f64.powi(2), 0.001f64.powi(2));
+    let (xy, theta) =
+        SettleSigma::of(&[(a + b) / 2.0, (a - b) / 2.0, 0.0, (a + b) / 2.0, 0.0, 1e-4]);
+    assert!((xy - 0.02).abs() < 1e-12 && (theta - 0.01).abs() < 1e-12);
+    // Ground truth's zeros: as sure as can be.
+    assert_eq!(SettleSigma::of(&[0.0; 6]), (0.0, 0.0));
+    let sure = "settle_sigma = { xy_m = 0.005, theta_rad = 0.005 }\n";
+    let text = format!("waypoints = [[0, 0, 0]]\n{sure}settle_s = 3\nsettle_max_s = 2\n");
+    let bad = course(&text).unwrap_err().to_string();
+    assert!(bad.contains("settle_max_s: must be a number >= settle_s (3), got 2"), "{bad}");
+    // Without settle_sigma, settle_max_s is not read: a long settle_s stays valid.
+    assert!(course("waypoints = [[0, 0, 0]]\nsettle_s = 30\n").is_ok());
+    let text = "waypoints = [[0, 0, 0]]\nsettle_sigma = { xy_m = 0.005, theta_rad = -1 }\n";
+    let bad = course(text).unwrap_err().to_string();
+    assert!(bad.contains("settle_sigma.theta_rad: must be a positive number"), "{bad}");
 }
 
 #[test]

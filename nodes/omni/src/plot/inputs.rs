@@ -13,8 +13,8 @@ use super::{TrajectoryPlot, TrajectorySample, WheelPlot, WheelSample};
 use crate::BadInput;
 
 /// The columns of `omni simulate --trajectory`.
-pub const CSV_HEADER: &str =
-    "t,x,y,theta,truth_x,truth_y,truth_theta,vx,vy,wz,duty_fl,duty_fr,duty_rl,duty_rr";
+pub const CSV_HEADER: &str = "t,x,y,theta,truth_x,truth_y,truth_theta,vx,vy,wz,duty_fl,duty_fr,\
+                              duty_rl,duty_rr,sigma_xy_m,sigma_theta_rad";
 
 fn csv_error(path: &Path, line: u64, msg: impl std::fmt::Display) -> anyhow::Error {
     BadInput(format!("{}:{line}: {msg}", path.display())).into()
@@ -50,7 +50,7 @@ const NUMERIC_COLUMNS: [&str; 11] = [
     "duty_rr",
 ];
 
-/// One row of the simulate CSV; other columns (vx, vy, wz) are ignored.
+/// One row of the simulate CSV; other columns (vx, vy, wz, the sigmas) are ignored.
 #[derive(Debug, Deserialize)]
 struct CsvRow {
     #[serde(deserialize_with = "number")]

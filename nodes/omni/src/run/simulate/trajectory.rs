@@ -35,11 +35,16 @@ pub struct TrajectoryRow {
     duty_fr: i16,
     duty_rl: i16,
     duty_rr: i16,
+    /// The estimate's standard deviations ([`omni_planner::SettleSigma::of`]): what a course's
+    /// `settle_sigma` waits on.
+    sigma_xy_m: Fixed<6>,
+    sigma_theta_rad: Fixed<6>,
 }
 
 impl From<&StepRow> for TrajectoryRow {
     fn from(r: &StepRow) -> Self {
         let [duty_fl, duty_fr, duty_rl, duty_rr] = r.duty;
+        let (sigma_xy_m, sigma_theta_rad) = omni_planner::SettleSigma::of(&r.covariance);
         TrajectoryRow {
             t: Fixed(r.t_s),
             x: Fixed(r.estimate.x),
@@ -55,6 +60,8 @@ impl From<&StepRow> for TrajectoryRow {
             duty_fr,
             duty_rl,
             duty_rr,
+            sigma_xy_m: Fixed(sigma_xy_m),
+            sigma_theta_rad: Fixed(sigma_theta_rad),
         }
     }
 }
@@ -97,7 +104,7 @@ mod tests {
             text,
             format!(
                 "{}\n0.0500,-0.100000,0.250000,0.333333,-0.100000,0.250000,0.333333,\
-                 -0.300000,0.000000,0.000000,-12,-12,-255,7\n",
+                 -0.300000,0.000000,0.000000,-12,-12,-255,7,0.010000,0.031623\n",
                 plot::CSV_HEADER
             )
         );
