@@ -218,27 +218,29 @@ fn settle_sigma_holds_until_the_landmarks_have_pinned_the_estimate_down() {
 
 #[test]
 fn settle_sigma_moves_on_when_nothing_corrects_the_estimate_and_at_settle_max_s() {
+    // The SURE course's first goal reached at 1 s with the estimate at `sigma` (if heard).
+    let reached = |sigma: Option<(f64, f64)>| {
+        let mut p = Planner::new(&course(SURE).unwrap());
+        let first = p.step(0.0).goal.unwrap();
+        if let Some((xy, theta)) = sigma {
+            p.on_pose(&covariance(xy, theta));
+        }
+        p.on_status(&status(first.id, GoalState::Reached), 1.0);
+        p
+    };
     // Dead reckoning (no tag in view): the estimate gets no surer at the stop, so holding on
     // would not help: the settle ends with settle_s.
-    let mut p = Planner::new(&course(SURE).unwrap());
-    let first = p.step(0.0).goal.unwrap();
-    p.on_pose(&covariance(0.03, 0.02));
-    p.on_status(&status(first.id, GoalState::Reached), 1.0);
+    let mut p = reached(Some((0.03, 0.02)));
     p.on_pose(&covariance(0.031, 0.021));
     assert!(!p.step(1.9).changed);
     assert_eq!(p.step(2.0).left.map(|l| l.end), Some(SettleEnd::NoSurer));
     // Getting surer, but too slowly: settle_max_s (4 s after the arrival) ends it.
-    let mut p = Planner::new(&course(SURE).unwrap());
-    let first = p.step(0.0).goal.unwrap();
-    p.on_pose(&covariance(0.03, 0.02));
-    p.on_status(&status(first.id, GoalState::Reached), 1.0);
+    let mut p = reached(Some((0.03, 0.02)));
     p.on_pose(&covariance(0.02, 0.01));
     assert!(!p.step(4.9).changed);
     assert_eq!(p.step(5.0).left.map(|l| l.end), Some(SettleEnd::MaxTime));
     // No estimate heard at all: settle_max_s too.
-    let mut p = Planner::new(&course(SURE).unwrap());
-    let first = p.step(0.0).goal.unwrap();
-    p.on_status(&status(first.id, GoalState::Reached), 1.0);
+    let mut p = reached(None);
     assert!(!p.step(4.9).changed && p.step(5.0).changed);
 }
 
