@@ -48,13 +48,25 @@ async fn the_simulator_publishes_what_its_camera_sees_at_its_rate_and_latency() 
     let log = stack.proc("simulator").unwrap().log();
     assert!(log.contains("camera: 7 landmarks of configs/maps/closed-loop.toml"), "{log}");
 
-    // The rate, by the capture stamps (the simulator's clock) and by arrival (ours).
-    let n = frames.len() as f64 - 1.0;
-    let captured_s =
-        (frames.last().unwrap().1.capture_stamp_ns - frames[0].1.capture_stamp_ns) as f64 * 1e-9;
-    let arrived_s = (frames.last().unwrap().0 - frames[0].0).as_secs_f64();
-    assert!((9.0..=11.0).contains(&(n / captured_s)), "{} Hz by capture stamps", n / captured_s);
-    assert!((7.0..=13.0).contains(&(n / arrived_s)), "{} Hz by arrival", n / arrived_s);
+    // The rate, by the capture stamps (the simulator's clock) and by arrival (ours). A stall of
+    // the simulator on a loaded machine (a tick more than half a period late restarts the
+    // camera's schedule) stretches the span of 40 frames, not the period between the frames on
+    // schedule: a loop run at load 3-5 once measured 8.9 Hz over the span. So the gaps under 1.5
+    // periods are the schedule (their mean telescopes to the period, whatever the 50 Hz ticks'
+    // jitter), and the rest, the stalls, must be rare.
+    let gaps: Vec<f64> = frames
+        .windows(2)
+        .map(|w| (w[1].1.capture_stamp_ns - w[0].1.capture_stamp_ns) as f64 * 1e-9)
+        .collect();
+    let on_schedule: Vec<f64> = gaps.iter().copied().filter(|g| *g < 0.15).collect();
+    assert!(on_schedule.len() * 10 >= gaps.len() * 8, "captures off schedule: {gaps:?}");
+    let period_s = on_schedule.iter().sum::<f64>() / on_schedule.len() as f64;
+    assert!((0.095..=0.107).contains(&period_s), "{period_s} s between captures: {gaps:?}");
+    let mut arrivals: Vec<f64> =
+        frames.windows(2).map(|w| (w[1].0 - w[0].0).as_secs_f64()).collect();
+    arrivals.sort_by(f64::total_cmp);
+    let median_s = arrivals[arrivals.len() / 2];
+    assert!((0.05..=0.2).contains(&median_s), "median {median_s} s between arrivals");
     for w in frames.windows(2) {
         let gap_s = (w[1].1.capture_stamp_ns - w[0].1.capture_stamp_ns) as f64 * 1e-9;
         let seq = (w[0].1.header.seq, w[1].1.header.seq);
