@@ -51,15 +51,16 @@ async fn the_simulator_publishes_what_its_camera_sees_at_its_rate_and_latency() 
     // The rate, by the capture stamps (the simulator's clock) and by arrival (ours). A stall of
     // the simulator on a loaded machine (a tick more than half a period late restarts the
     // camera's schedule) stretches the span of 40 frames, not the period between the frames on
-    // schedule: a loop run at load 3-5 once measured 8.9 Hz over the span. So the gaps under 1.5
-    // periods are the schedule (their mean telescopes to the period, whatever the 50 Hz ticks'
-    // jitter), and the rest, the stalls, must be rare.
+    // schedule: loop runs measured 8.9 Hz over the span at load 3, and 11 of 39 gaps stalled
+    // at load 6.5. So the gaps under 1.5 periods are the schedule (their mean telescopes to the
+    // period, whatever the 50 Hz ticks' jitter: a camera restarting at every frame would come
+    // out near 0.11 s), and ten of them at least make the mean.
     let gaps: Vec<f64> = frames
         .windows(2)
         .map(|w| (w[1].1.capture_stamp_ns - w[0].1.capture_stamp_ns) as f64 * 1e-9)
         .collect();
     let on_schedule: Vec<f64> = gaps.iter().copied().filter(|g| *g < 0.15).collect();
-    assert!(on_schedule.len() * 10 >= gaps.len() * 8, "captures off schedule: {gaps:?}");
+    assert!(on_schedule.len() >= 10, "captures off schedule: {gaps:?}");
     let period_s = on_schedule.iter().sum::<f64>() / on_schedule.len() as f64;
     assert!((0.095..=0.107).contains(&period_s), "{period_s} s between captures: {gaps:?}");
     let mut arrivals: Vec<f64> =

@@ -152,6 +152,14 @@ impl Emulator {
         self.shared.bytes.load(Ordering::Relaxed)
     }
 
+    /// With link emulation: how often the emulator thread, reading a busy line, was descheduled
+    /// for longer than it lets the line lag (100 ms; a loaded machine). The bytes after each
+    /// such stall are dated later than a real line would deliver them, so timing figures taken
+    /// across one are not the line's.
+    pub fn line_stalls(&self) -> u64 {
+        self.shared.line_stalls.load(Ordering::Relaxed)
+    }
+
     /// Frames that were not motor commands (garbage the firmware parser cut out, resets).
     pub fn other_frames(&self) -> u64 {
         self.shared.lock().other_frames

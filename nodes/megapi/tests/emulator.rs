@@ -81,16 +81,36 @@ fn link_emulation_reads_at_the_baud_rate() {
     // two writes (a loaded machine) let the line go idle, and the rest rightly arrived later.
     let updates: Vec<u8> =
         (0..40).flat_map(|i| wire::motor_update(&[(11, i), (2, i), (3, i), (10, i)])).collect();
-    let t0 = Instant::now();
-    port.write_all(&updates).unwrap();
-    let (ok, records) = emu.wait_for(TIMEOUT, |r| r.len() == 160);
-    assert!(ok);
-    let first = records[0].at.duration_since(t0).as_secs_f64();
-    let span = records[159].at.duration_since(records[0].at).as_secs_f64();
-    // Arrival times are the line's, whatever the scheduling: 159 frames after the first.
+    // Arrival times are the line's, whatever the scheduling: 159 frames after the first. Unless
+    // the emulator's own thread was descheduled for over 100 ms while the line was busy (load 6
+    // on two cores did it once in a loop of the suite): it counts that, and the burst is sent
+    // again, up to three times.
     let expected = 159.0 * 9.0 * 10.0 / 115_200.0;
-    assert!((span - expected).abs() < 1e-6, "{span} vs {expected}");
-    assert!(first < 0.1, "{first}");
+    let mut stalled = Vec::new();
+    for attempt in 1..=3u64 {
+        let stalls_before = emu.line_stalls();
+        let t0 = Instant::now();
+        port.write_all(&updates).unwrap();
+        let (ok, records) = emu.wait_for(TIMEOUT, |r| r.len() == 160 * attempt as usize);
+        assert!(ok);
+        let burst = &records[160 * (attempt as usize - 1)..];
+        let first = burst[0].at.duration_since(t0).as_secs_f64();
+        let span = burst[159].at.duration_since(burst[0].at).as_secs_f64();
+        if emu.line_stalls() > stalls_before {
+            stalled.push(span);
+            continue;
+        }
+        assert!((span - expected).abs() < 1e-6, "{span} vs {expected}");
+        assert!(first < 0.1, "{first}");
+        if !stalled.is_empty() {
+            eprintln!(
+                "the emulator thread stalled in {} bursts first: spans {stalled:?}",
+                attempt - 1
+            );
+        }
+        return;
+    }
+    panic!("the emulator thread stalled in all three bursts: spans {stalled:?} vs {expected}");
 }
 
 #[test]

@@ -35,6 +35,8 @@ pub(super) struct Shared {
     /// 0: no link emulation.
     pub(super) link_baud: AtomicU32,
     pub(super) bytes: AtomicU64,
+    /// Reads that found bytes waiting longer than the line lag (see `run`).
+    pub(super) line_stalls: AtomicU64,
     pub(super) stop: AtomicBool,
 }
 
@@ -62,6 +64,8 @@ pub(super) fn serve(
     // that would date them more than this before they were read (the thread was descheduled
     // while the line had in fact gone idle; a real line never stalls, this thread may).
     let line_lag = Duration::from_millis(100);
+    // The last pass read bytes at the line's pace (so the line was busy up to line_free_at).
+    let mut paced = false;
     while !shared.stop.load(Ordering::Relaxed) {
         let baud = shared.link_baud.load(Ordering::Relaxed);
         let byte_time = (baud > 0).then(|| Duration::from_secs_f64(wire::link_time_s(1, baud)));
@@ -71,6 +75,7 @@ pub(super) fn serve(
         let ready = if waiting { Ready::Data } else { poll_master(fd, Duration::from_millis(10)) };
         match ready {
             Ready::HungUp => {
+                paced = false;
                 if open {
                     open = false;
                     shared.open.store(false, Ordering::Relaxed);
@@ -84,9 +89,10 @@ pub(super) fn serve(
             Ready::Nothing | Ready::Data if !open => {
                 // No hang-up any more: someone opened the slave.
                 open = true;
+                paced = false;
                 on_open(&mut master, &config, &shared, &mut listener);
             }
-            Ready::Nothing => {}
+            Ready::Nothing => paced = false,
             Ready::Data => {
                 // With link emulation, one frame at a time keeps arrival times accurate.
                 let chunk = if byte_time.is_some() { wire::MOTOR_FRAME_LEN } else { buf.len() };
@@ -97,7 +103,14 @@ pub(super) fn serve(
                 let read_at = Instant::now();
                 shared.bytes.fetch_add(n as u64, Ordering::Relaxed);
                 let mut at = match byte_time {
-                    Some(_) if waiting => line_free_at.max(read_at - line_lag),
+                    Some(_) if waiting => {
+                        if paced && read_at - line_lag > line_free_at {
+                            // Straight after a paced read the line was busy: this thread was
+                            // descheduled past the lag, and these bytes are dated late.
+                            shared.line_stalls.fetch_add(1, Ordering::Relaxed);
+                        }
+                        line_free_at.max(read_at - line_lag)
+                    }
                     _ => read_at,
                 };
                 for &c in &buf[..n] {
@@ -107,6 +120,7 @@ pub(super) fn serve(
                     let Some(frame) = parser.push(c) else { continue };
                     on_frame(frame.command(), at, &mut master, &config, &shared, &mut listener);
                 }
+                paced = byte_time.is_some();
                 if byte_time.is_some() {
                     line_free_at = at;
                     // Read no further ahead than the line: the rest waits in the kernel queue.
