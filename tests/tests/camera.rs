@@ -53,8 +53,7 @@ async fn the_simulator_publishes_what_its_camera_sees_at_its_rate_and_latency() 
     // camera's schedule) stretches the span of 40 frames, not the period between the frames on
     // schedule: loop runs measured 8.9 Hz over the span at load 3, and 11 of 39 gaps stalled
     // at load 6.5. So the gaps under 1.5 periods are the schedule (their mean telescopes to the
-    // period, whatever the 50 Hz ticks' jitter: a camera restarting at every frame would come
-    // out near 0.11 s), and ten of them at least make the mean.
+    // period, whatever the 50 Hz ticks' jitter), and ten of them at least make the mean.
     let gaps: Vec<f64> = frames
         .windows(2)
         .map(|w| (w[1].1.capture_stamp_ns - w[0].1.capture_stamp_ns) as f64 * 1e-9)
