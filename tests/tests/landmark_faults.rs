@@ -125,7 +125,15 @@ impl Course {
             if let Some(status) = self.planner_done() {
                 break status;
             }
-            assert!(tokio::time::Instant::now() < deadline, "{case}: the course did not finish");
+            if tokio::time::Instant::now() > deadline {
+                let status = self.status.peek().map(|s| s.msg);
+                let pose = self.matched.last().map(|(_, p, e)| (*p, *e));
+                panic!(
+                    "{case}: the course did not finish in 150 s; the newest status {status:?}, \
+                     truth {:?}, estimate and its error against the truth (m) {pose:?}",
+                    self.newest_truth.as_ref().map(|t| t.pose)
+                );
+            }
             tokio::time::sleep(Duration::from_millis(20)).await;
         };
         let log = self.stack.proc("planner").unwrap().log();
