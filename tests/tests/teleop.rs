@@ -113,8 +113,15 @@ async fn a_held_key_drives_as_teleop_and_the_twist_is_zero_within_a_quarter_seco
     }
     let driving = rig.twists_since(start);
     let forward: Vec<_> = driving.iter().filter(|(at, _)| *at <= last_key).collect();
-    // 20 Hz for 1 s; a loaded machine may delay a tick or two, never add any.
-    assert!((14..=22).contains(&forward.len()), "{} twists in 1 s: {forward:?}", forward.len());
+    // 20 Hz for 1 s: a loaded machine may delay ticks, never add any (run 7 of a loaded loop:
+    // 13 in the second, one gap 150 ms), so the rate is the median gap, which a stall or two
+    // does not move.
+    assert!((10..=22).contains(&forward.len()), "{} twists in 1 s: {forward:?}", forward.len());
+    let mut gaps_s: Vec<f64> =
+        forward.windows(2).map(|w| (w[1].0 - w[0].0).as_secs_f64()).collect();
+    gaps_s.sort_by(f64::total_cmp);
+    let median_s = gaps_s[gaps_s.len() / 2];
+    assert!((0.04..=0.06).contains(&median_s), "median gap {median_s} s: {forward:?}");
     assert!(forward.iter().all(|(_, t)| t.twist.vx > 0.19 && t.twist.vy == 0.0), "{forward:?}");
 
     until("the zero twist after the last key", Duration::from_secs(2), || {
