@@ -3,7 +3,8 @@
 //! map, a known tag seen where it cannot be) is refused and counted (`state/map`'s counts)
 //! while the course completes on the truth; and a `--slam` estimator killed with -9 mid-course
 //! resumes the map it had built (kept beside the wheels, by the simulator) and finishes the
-//! course. Each case prints its figures (`LANDMARKS <case>: ...`, shown with `--nocapture`).
+//! course. Both drive with the plant's calibrated robot model. Each case prints its figures
+//! (`LANDMARKS <case>: ...`, shown with `--nocapture`).
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -24,6 +25,12 @@ use omni_tests::{Stack, until, workspace};
 const MAP: &str = "configs/maps/closed-loop.toml";
 const PLANT: &str = "configs/plants/realistic.toml";
 const COURSE: &str = "configs/courses/closed-loop.toml";
+/// The plant's calibrated model, as a user drives after `omni calibrate wheels`. With the
+/// shipped robot.toml (no dead zones) the drive cannot turn the last degree (a small heading
+/// correction asks for duties inside the plant's dead zones, and the estimator believes the
+/// wheels turned): the final heading then ends up to 1.6 deg off in the lockstep (30 seeds) and
+/// 2.19 deg in a loaded loop run, against 0.6 deg calibrated.
+const ROBOT: [&str; 2] = ["--robot-config", "configs/plants/realistic-robot.toml"];
 
 fn dist(a: Pose2, b: Pose2) -> f64 {
     (a.x - b.x).hypot(a.y - b.y)
@@ -54,9 +61,9 @@ struct Course {
 impl Course {
     async fn start(prefix: &str, estimator: &[&str]) -> Course {
         let mut stack = Stack::new(prefix);
-        stack.node("simulator", &["--map", MAP, "--plant", PLANT]);
-        stack.node("estimator", estimator);
-        stack.node("controller", &[]);
+        stack.node("simulator", &[&["--map", MAP, "--plant", PLANT][..], &ROBOT].concat());
+        stack.node("estimator", &[estimator, &ROBOT].concat());
+        stack.node("controller", &ROBOT);
         stack.node(
             "planner",
             &["--course", COURSE, "--wait-for", "simulator,estimator,controller,test"],
@@ -174,7 +181,7 @@ fn nearest(map: &[Landmark], at: Pose2) -> Landmark {
 async fn garbage_other_versions_and_impossible_detections_are_refused_and_counted() {
     let case = "bad detections on sense/landmarks";
     let mut course = Course::start("lm-garbage", &["--map", MAP]).await;
-    let robot: RobotConfig = load(&workspace().join("configs/robot.toml")).unwrap();
+    let robot: RobotConfig = load(&workspace().join(ROBOT[1])).unwrap();
     let mount: CameraMount = robot.camera.as_ref().map_or(CameraMount::CENTRE, Into::into);
     let map: LandmarkMap = load(&workspace().join(MAP)).unwrap();
     let tags: Vec<Landmark> = map.landmarks().collect();
