@@ -8,7 +8,10 @@
 //! forward kinematics to a body displacement, and moves the pose by the exact SE(2) motion of
 //! that displacement spread evenly over the interval ([`omni_mecanum::integrate_body_twist`]),
 //! no Euler sub-steps. The published pose is the pose at the new sample's stamp; its twist is
-//! the new sample's omegas, in the world frame.
+//! the new sample's omegas, in the world frame. With the wheels' lag
+//! ([`Estimator::with_motor_lag`], `robot.toml` `[drive] motor_lag_s`) each commanded piece moves
+//! the pose by the lagged wheels' exact mean speed over it instead, and a robot commanded to stand
+//! still runs down ([`omni_mecanum::lag`]: the plant's law).
 //!
 //! Intervals that make no sense are not integrated: the estimator re-baselines (takes the new
 //! stamp as the start of the next interval, keeps the pose) and counts it. That covers a stamp
@@ -56,7 +59,7 @@ mod ring;
 pub mod shell;
 pub mod slam;
 
-use omni_mecanum::{Geometry, frames};
+use omni_mecanum::{Geometry, MotorLag, frames};
 use omni_protocol::{Header, Pose2, PoseEstimate, Twist2, WheelMark, WheelState};
 
 pub use config::{EkfConfig, FilterConfig};
@@ -78,6 +81,10 @@ pub struct Estimator {
     body: Twist2,
     /// The newest sample's omegas, rad/s.
     omega: [f64; 4],
+    /// The wheels' response to their commands (`robot.toml` `[drive] motor_lag_s`), and the
+    /// speeds it has them at, `stamp_s`, rad/s: what the prediction turns them at.
+    lag: MotorLag,
+    lagged: [f64; 4],
     /// The wheel angles at `stamp_s` (the newest sample's, moved on by [`Estimator::advance_to`]).
     angle_rad: [f64; 4],
     /// The newest sample's sequence number.
@@ -130,6 +137,8 @@ impl Estimator {
             filter: Filter::Localize(Box::new(Fusion::new(EkfConfig::default(), initial))),
             body: Twist2::ZERO,
             omega: [0.0; 4],
+            lag: MotorLag::NONE,
+            lagged: [0.0; 4],
             angle_rad: [0.0; 4],
             seq: None,
             stamp_s: None,
@@ -140,6 +149,14 @@ impl Estimator {
             resume_marked: false,
             last_rebaseline: None,
         }
+    }
+
+    /// Predicts with the wheels' first-order lag ([`omni_mecanum::lag`]): a wheel state says
+    /// what the wheels were commanded, the motion follows it by the lag. None (the default):
+    /// the commanded speeds at once, dead reckoning of the wheel angles to the bit.
+    pub fn with_motor_lag(mut self, lag: MotorLag) -> Self {
+        self.lag = lag;
+        self
     }
 
     /// Resumes from `last`, a pose a previous estimator published stamped `stamp_s` (the
@@ -162,6 +179,9 @@ impl Estimator {
             self.seq = Some(mark.seq);
             self.stamp_s = Some(t0);
             self.omega = mark.omega;
+            // Not in the mark: taken as at their commanded speed (off by at most a lag's
+            // worth of one change of duty).
+            self.lagged = mark.omega;
             self.angle_rad = mark.angle_rad;
             self.body = self.geometry.forward(mark.omega);
             self.resume_marked = true;
@@ -232,14 +252,22 @@ impl Estimator {
         let finite = wheels.omega.iter().chain(&wheels.angle_rad).all(|w| w.is_finite());
         let turned: [f64; 4] =
             std::array::from_fn(|i| wheel_sample_delta(wheels, &self.angle_rad, i));
+        // Whether the lag's speeds were carried through the interval (else they are taken as
+        // the new commands': nothing says what the wheels did in between).
+        let mut lag_known = false;
         match self.stamp_s {
             Some(t) if !restarted && finite && bridgeable(stamp_s - t, &turned) => {
                 let step = previous.map_or(1, |seq| wheels.header.seq - seq);
                 let moved = turned.iter().any(|a| a.abs() > MOVED_RAD);
                 let gap = self.gaps.on_interval(stamp_s - t, step, moved);
-                if moved {
+                // Commanded to stand, the wheels may still be running down (the lag).
+                let running =
+                    self.lag != MotorLag::NONE && self.lagged.iter().any(|w| w.abs() > MOVED_RAD);
+                if moved || (running && stamp_s > t) {
                     let scale = if gap { self.filter.config().gap_noise_scale } else { 1.0 };
-                    self.moved(t, stamp_s, turned, wheels.omega, scale);
+                    lag_known = self.moved(t, stamp_s, turned, wheels.omega, scale);
+                } else {
+                    lag_known = true;
                 }
             }
             None => {}
@@ -279,6 +307,9 @@ impl Estimator {
             self.omega = [0.0; 4];
             self.body = Twist2::ZERO;
         }
+        if !lag_known {
+            self.lagged = self.omega;
+        }
         self.estimate()
     }
 
@@ -287,7 +318,9 @@ impl Estimator {
     /// standard deviations scaled by `noise_scale`. When the angles say the duties changed
     /// once in between (the usual case: the bridge writes about once per sample), the switch
     /// time is recovered from them and the two pieces are integrated exactly; otherwise the
-    /// displacement is one arc spread evenly over the interval.
+    /// displacement is one arc spread evenly over the interval. Each piece's motion is the
+    /// mean of the wheels' lagged response to its omegas (without a lag, the omegas); returns
+    /// whether it was (the arc is what the angles say, lag or not).
     fn moved(
         &mut self,
         t0_s: f64,
@@ -295,7 +328,7 @@ impl Estimator {
         turned: [f64; 4],
         omega_end: [f64; 4],
         noise_scale: f64,
-    ) {
+    ) -> bool {
         let dt_s = t1_s - t0_s;
         let (w0, w1) = (self.omega, omega_end);
         let (mut num, mut den) = (0.0, 0.0);
@@ -304,25 +337,36 @@ impl Estimator {
             num += (turned[i] - w1[i] * dt_s) * (w0[i] - w1[i]);
             den += (w0[i] - w1[i]).powi(2);
         }
-        if dt_s > 0.0 && den > 1e-12 {
-            let a = (num / den).clamp(0.0, dt_s);
+        // The same omegas all along: one piece, which only the lag makes differ from the arc.
+        let constant = den <= 1e-12;
+        if dt_s > 0.0 && (!constant || self.lag != MotorLag::NONE) {
+            let a = if constant { dt_s } else { (num / den).clamp(0.0, dt_s) };
             let fits = (0..4).all(|i| {
                 let model = w0[i] * a + w1[i] * (dt_s - a);
                 (model - turned[i]).abs() <= 1e-6 + 1e-3 * turned[i].abs()
             });
             if fits {
-                let first = Motion { body: self.geometry.forward(w0), twist_s: a, noise_scale };
-                let second =
-                    Motion { body: self.geometry.forward(w1), twist_s: dt_s - a, noise_scale };
+                let first = self.lagged_motion(w0, a, noise_scale);
                 self.filter.predict(t0_s, t0_s + a, first);
-                self.filter.predict(t0_s + a, t1_s, second);
-                return;
+                if !constant {
+                    let second = self.lagged_motion(w1, dt_s - a, noise_scale);
+                    self.filter.predict(t0_s + a, t1_s, second);
+                }
+                return true;
             }
         }
         // The displacement as a constant body twist over one unit of time: the same arc as
         // spreading it over the interval.
         let arc = Motion { body: self.geometry.forward(turned), twist_s: 1.0, noise_scale };
         self.filter.predict(t0_s, t1_s, arc);
+        false
+    }
+
+    /// The wheels commanded `omega` for `twist_s`: the motion at their lagged response's mean.
+    fn lagged_motion(&mut self, omega: [f64; 4], twist_s: f64, noise_scale: f64) -> Motion {
+        let step = self.lag.over(twist_s);
+        let mean = std::array::from_fn(|i| step.hold(&mut self.lagged[i], omega[i]));
+        Motion { body: self.geometry.forward(mean), twist_s, noise_scale }
     }
 
     /// Whether holding the newest omegas for `dt` is a fair guess ([`Estimator::advance_to`]).
@@ -340,7 +384,7 @@ impl Estimator {
                 let dt = now_s - t;
                 if self.integrable(dt) {
                     if dt > 0.0 {
-                        let held = Motion { body: self.body, twist_s: dt, noise_scale: 1.0 };
+                        let held = self.lagged_motion(self.omega, dt, 1.0);
                         self.filter.predict(t, now_s, held);
                         for (a, w) in self.angle_rad.iter_mut().zip(self.omega) {
                             *a += w * dt;

@@ -279,3 +279,46 @@ fn a_resume_across_a_sender_restart_rebaselines() {
     assert_eq!(e.rebaselines(), 1, "{:?}", e.last_rebaseline());
     assert_eq!(p.pose, last.pose, "no jump");
 }
+
+/// With the wheels' lag (`robot.toml` `[drive] motor_lag_s`) the estimate follows the commands
+/// as the plant's wheels do: behind while they speed up (by the lag's worth of the speed, once
+/// steady), and where the commands put it once the wheels have run down. Sampled as the bridge
+/// does and stepped as the lockstep does (`advance_to` then the sample at the same stamp), the
+/// same, and always against the plant's own law.
+#[test]
+fn the_motor_lag_delays_the_motion_and_keeps_its_length() {
+    let (tau, dt, w_rad_s) = (0.04, 0.05, 0.7);
+    let turn = Twist2::new(0.0, 0.0, w_rad_s);
+    // At rest first (the first sample only starts the clock, and the wheels are taken to be at
+    // its speeds), then 19 periods of turning, then standing.
+    let commands: Vec<Twist2> =
+        (0..40).map(|k| if (1..20).contains(&k) { turn } else { Twist2::ZERO }).collect();
+    let lag = omni_mecanum::MotorLag::new(tau);
+    for lockstep in [false, true] {
+        let mut e = Estimator::new(G, Pose2::default()).with_motor_lag(lag);
+        let mut plain = Estimator::new(G, Pose2::default());
+        let mut w = Wheels::default();
+        let mut v = Wheels::default();
+        // The plant's wheels' rotation rate under the same law, integrated on its own.
+        let (mut wz, mut theta) = (0.0, 0.0);
+        for (k, cmd) in commands.iter().enumerate() {
+            let t = k as f64 * dt;
+            if lockstep {
+                e.advance_to(t);
+            }
+            let lagged = e.on_wheels(&w.sample(*cmd, t), t).pose;
+            let commanded = plain.on_wheels(&v.sample(*cmd, t), t).pose;
+            assert!((lagged.theta - theta).abs() < 1e-9, "tick {k}: {lagged:?} vs {theta}");
+            if k == 19 {
+                // Steady: behind the commands by the lag's worth of the speed, to 1 %.
+                let behind = commanded.theta - lagged.theta;
+                assert!((behind - w_rad_s * tau).abs() < 0.01 * w_rad_s * tau, "{behind}");
+            }
+            let step = lag.over(dt);
+            theta += step.hold(&mut wz, cmd.wz) * dt;
+            if k == 39 {
+                assert!((commanded.theta - lagged.theta).abs() < 1e-6, "run down: {lagged:?}");
+            }
+        }
+    }
+}

@@ -153,6 +153,7 @@ impl Lockstep {
         let tracker = CourseTracker::with_capacity(&setup.course, reserve as usize);
         let mut sim = SimulatorCore::new(&setup.robot, &setup.plant, setup.initial);
         let mut estimator = Estimator::new(setup.robot.geometry, setup.initial)
+            .with_motor_lag(setup.robot.drive.motor_lag())
             .with_max_interval_s(Estimator::DEFAULT_MAX_INTERVAL_S.max(2.0 * setup.dt_s));
         if let Some(walls) = setup.localization.walls() {
             let camera = SimCamera::for_robot(&setup.robot, &setup.plant, walls);

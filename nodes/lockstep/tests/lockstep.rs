@@ -452,3 +452,36 @@ fn rows_carry_the_estimates_covariance() {
         position_var(open_end)
     );
 }
+
+/// The seed's course in the 10 ft arena, closed loop on the realistic plant with its calibrated
+/// model (the wheels' lag included): every waypoint settles within 3 cm and 2 deg of its goal,
+/// the blind two as well (they look first: `look_theta`), and the course ends within 2 cm and
+/// 1 deg. Without the looks seed 4 settles 3.9 cm off at (-1, 1); without the lag in the
+/// estimator its turn back at (-1, 0) ends 2.05 deg off.
+#[test]
+fn the_seed_course_in_the_arena_closes_the_loop_at_every_waypoint() {
+    let map: omni_landmarks::LandmarkMap = load(&configs().join("maps/arena-8.toml")).unwrap();
+    for seed in 1..=4 {
+        let mut s = setup("default.toml", "seed-arena.toml", "realistic.toml");
+        s.robot = load(&configs().join("plants/realistic-robot.toml")).unwrap();
+        s.plant.seed = seed;
+        s.initial = Pose2::new(1.0, -1.0, 0.0);
+        s.localization = Localization::Map(map.clone());
+        let (o, _) = run(&s);
+        assert_eq!(o.waypoints.len(), 6, "seed {seed}: the waypoints, not their looks");
+        for w in &o.waypoints {
+            let off = distance(w.settled_truth, w.goal);
+            let turn = wrap_angle(w.settled_truth.theta - w.goal.theta).abs();
+            assert!(
+                off < 0.03 && turn < 2f64.to_radians(),
+                "seed {seed}, waypoint {}: settled {off} m, {turn} rad off {:?}",
+                w.index,
+                w.goal
+            );
+        }
+        let end = o.waypoints.last().unwrap().goal;
+        let (off, turn) =
+            (distance(o.final_truth, end), wrap_angle(o.final_truth.theta - end.theta).abs());
+        assert!(off < 0.02 && turn < 1f64.to_radians(), "seed {seed}: final {off} m, {turn} rad");
+    }
+}

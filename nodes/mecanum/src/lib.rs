@@ -4,6 +4,8 @@
 //! * [`frames`]: seed eq. (3), world <-> body rotation.
 //! * [`se2`]: exact motion under a constant body twist, angle wrapping.
 //! * [`calibration`]: seed eq. (1), duty <-> wheel speed with a dead zone.
+//! * [`lag`]: the wheels' first-order response to their commanded speed (the plant's wheels,
+//!   the estimator's prediction).
 //! * [`drive`]: body twist -> four MegaPi duties (saturation, quantisation, dead zone, wiring),
 //!   the one mapping the motor bridge and the simulator both use.
 //! * [`robot`]: `robot.toml`, loaded and validated.
@@ -19,6 +21,7 @@ pub mod fit;
 pub mod frames;
 pub mod intake;
 pub mod kinematics;
+pub mod lag;
 pub mod robot;
 pub mod safety;
 pub mod se2;
@@ -27,6 +30,7 @@ pub use calibration::{DeadZoneMode, WheelCalibration};
 pub use drive::{DriveError, DriveModel, DriveOutput, MotorWiring, Slowest};
 pub use intake::{Heard, Intake, StatusKey, StatusPacer};
 pub use kinematics::Geometry;
+pub use lag::{LagStep, MotorLag};
 pub use robot::{CameraConfig, RobotConfig, Safety};
 pub use safety::{GateError, GateState, SafetyGate};
 pub use se2::{integrate_body_twist, wrap_angle};

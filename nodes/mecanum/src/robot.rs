@@ -109,11 +109,21 @@ pub struct DriveSettings {
     /// Largest |duty| ever sent, 1..=255.
     pub max_duty: i16,
     pub dead_zone_mode: DeadZoneMode,
+    /// The wheels' first-order time constant (0..=1 s; 0, the seed's model: at the commanded
+    /// speed at once): the estimator predicts the motion with it ([`crate::lag`]).
+    pub motor_lag_s: f64,
 }
 
 impl Default for DriveSettings {
     fn default() -> Self {
-        Self { max_duty: MEGAPI_MAX_DUTY, dead_zone_mode: DeadZoneMode::Boost }
+        Self { max_duty: MEGAPI_MAX_DUTY, dead_zone_mode: DeadZoneMode::Boost, motor_lag_s: 0.0 }
+    }
+}
+
+impl DriveSettings {
+    /// [`DriveSettings::motor_lag_s`] as the law.
+    pub fn motor_lag(&self) -> crate::MotorLag {
+        crate::MotorLag::new(self.motor_lag_s)
     }
 }
 
@@ -203,6 +213,13 @@ impl Validate for RobotConfig {
             return Err(Invalid::new(
                 "drive.max_duty",
                 format!("must be 1..={MEGAPI_MAX_DUTY}, got {}", self.drive.max_duty),
+            ));
+        }
+        let lag = self.drive.motor_lag_s;
+        if !(lag.is_finite() && (0.0..=1.0).contains(&lag)) {
+            return Err(Invalid::new(
+                "drive.motor_lag_s",
+                format!("must be 0..=1 seconds, got {lag}"),
             ));
         }
         let mut ports = Vec::new();
@@ -315,6 +332,10 @@ mod tests {
             "{unknown}"
         );
         assert!(error("[geometry\n").starts_with("robot.toml:1:"));
+        for lag in ["-0.01", "2.0", "nan"] {
+            let text = with("motor_lag_s = 0.0 ", &format!("motor_lag_s = {lag} "));
+            assert!(error(&text).contains("drive.motor_lag_s: must be 0..=1 seconds"), "{lag}");
+        }
     }
 
     #[test]

@@ -12,6 +12,11 @@
 //! is that sure of the pose (fed to [`Planner::on_pose`]), or stops getting surer (nothing in
 //! view corrects it), or `settle_max_s` is up.
 //!
+//! A waypoint with a `look_theta` (closing the loop where the camera sees no landmark from the
+//! waypoint's own heading) is visited in two goals: first its position facing `look_theta`
+//! (toward a landmark), held like any waypoint until the estimate is sure, then the waypoint
+//! itself, which only turns. The planner and [`CourseTracker`] both number the goals this way.
+//!
 //! A course file (`configs/courses/*.toml`) is a [`Course`], loaded with
 //! [`omni_mecanum::config::load`] so every error names the file, the key and the line.
 //!
@@ -81,11 +86,15 @@ pub struct Waypoint {
     pub pose: Pose2,
     /// Overrides the course's tolerance for this waypoint.
     pub tolerance: Option<ToleranceSpec>,
+    /// Look first: reach the waypoint's position facing this heading (radians, world frame:
+    /// toward a landmark the camera cannot see from `pose.theta`), settle there, then turn to
+    /// `pose.theta`.
+    pub look_theta: Option<f64>,
 }
 
 impl Waypoint {
     pub const fn new(x: f64, y: f64, theta: f64) -> Self {
-        Self { pose: Pose2::new(x, y, theta), tolerance: None }
+        Self { pose: Pose2::new(x, y, theta), tolerance: None, look_theta: None }
     }
 }
 
@@ -95,6 +104,8 @@ struct DetailedWaypoint {
     pose: [f64; 3],
     #[serde(default, skip_serializing_if = "Option::is_none")]
     tolerance: Option<ToleranceSpec>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    look_theta: Option<f64>,
 }
 
 impl<'de> Deserialize<'de> for Waypoint {
@@ -104,7 +115,8 @@ impl<'de> Deserialize<'de> for Waypoint {
             type Value = Waypoint;
             fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
                 f.write_str(
-                    "a waypoint [x, y, theta] or { pose = [x, y, theta], tolerance = {..} }",
+                    "a waypoint [x, y, theta] or { pose = [x, y, theta], tolerance = {..}, \
+                     look_theta = .. }",
                 )
             }
             fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> Result<Waypoint, A::Error> {
@@ -114,7 +126,11 @@ impl<'de> Deserialize<'de> for Waypoint {
             fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<Waypoint, A::Error> {
                 let w = DetailedWaypoint::deserialize(MapAccessDeserializer::new(map))?;
                 let [x, y, theta] = w.pose;
-                Ok(Waypoint { pose: Pose2::new(x, y, theta), tolerance: w.tolerance })
+                Ok(Waypoint {
+                    pose: Pose2::new(x, y, theta),
+                    tolerance: w.tolerance,
+                    look_theta: w.look_theta,
+                })
             }
         }
         d.deserialize_any(WaypointVisitor)
@@ -124,9 +140,11 @@ impl<'de> Deserialize<'de> for Waypoint {
 impl Serialize for Waypoint {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         let pose = [self.pose.x, self.pose.y, self.pose.theta];
-        match self.tolerance {
-            None => pose.serialize(s),
-            Some(t) => DetailedWaypoint { pose, tolerance: Some(t) }.serialize(s),
+        match (self.tolerance, self.look_theta) {
+            (None, None) => pose.serialize(s),
+            (tolerance, look_theta) => {
+                DetailedWaypoint { pose, tolerance, look_theta }.serialize(s)
+            }
         }
     }
 }
@@ -220,6 +238,14 @@ impl Validate for Course {
             if let Some(t) = w.tolerance {
                 t.validate(&format!("{key}.tolerance"))?;
             }
+            if let Some(look) = w.look_theta
+                && !look.is_finite()
+            {
+                return Err(Invalid::new(
+                    format!("{key}.look_theta"),
+                    format!("must be a finite number (radians), got {look}"),
+                ));
+            }
         }
         if !(self.scale.is_finite() && self.scale > 0.0) {
             return Err(Invalid::new(
@@ -251,8 +277,35 @@ impl Validate for Course {
     }
 }
 
+/// One goal of a course's run: a waypoint, or the look before it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stop {
+    /// Scaled; a look's heading is its `look_theta`.
+    pub pose: Pose2,
+    pub tolerance: Tolerance,
+    /// The waypoint's position in the course, 0-based.
+    pub waypoint: usize,
+    /// The look before the waypoint (see [`Waypoint::look_theta`]).
+    pub look: bool,
+}
+
 impl Course {
-    /// The goals in order: poses scaled, tolerances resolved.
+    /// Every goal of one loop in order: each waypoint, after its look if it has one.
+    pub fn stops(&self) -> Vec<Stop> {
+        let mut stops = Vec::with_capacity(self.waypoints.len());
+        for (waypoint, (w, (pose, tolerance))) in
+            self.waypoints.iter().zip(self.goals()).enumerate()
+        {
+            if let Some(look_theta) = w.look_theta {
+                let pose = Pose2::new(pose.x, pose.y, look_theta);
+                stops.push(Stop { pose, tolerance, waypoint, look: true });
+            }
+            stops.push(Stop { pose, tolerance, waypoint, look: false });
+        }
+        stops
+    }
+
+    /// The waypoints in order: poses scaled, tolerances resolved.
     pub fn goals(&self) -> Vec<(Pose2, Tolerance)> {
         self.waypoints
             .iter()
@@ -274,8 +327,10 @@ pub struct PlannerOutput {
     pub changed: bool,
     /// The last waypoint of the last loop was reached.
     pub done: bool,
-    /// Position of `goal` in the course, 0-based.
+    /// Position of `goal`'s waypoint in the course, 0-based.
     pub index: usize,
+    /// `goal` is the look before that waypoint.
+    pub look: bool,
     /// Waypoints in the course.
     pub count: usize,
     /// Loops completed before this one (0 in the first).
@@ -287,8 +342,10 @@ pub struct PlannerOutput {
 /// A reached goal the planner moved on from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Left {
-    /// Its position in the course, 0-based.
+    /// Its waypoint's position in the course, 0-based.
     pub index: usize,
+    /// It was the look before the waypoint.
+    pub look: bool,
     /// How long it was held after its first arrival, seconds.
     pub held_s: f64,
     pub end: SettleEnd,
@@ -327,6 +384,8 @@ impl fmt::Display for SettleEnd {
 #[derive(Debug, Clone)]
 pub struct Planner {
     goals: Vec<(Pose2, Tolerance)>,
+    /// One loop's goals (the waypoints and their looks); `index` counts in these.
+    stops: Vec<Stop>,
     dwell_s: f64,
     settle_s: f64,
     settle_sigma: Option<SettleSigma>,
@@ -359,6 +418,7 @@ impl Planner {
         Self {
             done: goals.is_empty(),
             goals,
+            stops: course.stops(),
             dwell_s: course.dwell_s,
             settle_s: course.settle_s,
             settle_sigma: course.settle_sigma,
@@ -376,7 +436,7 @@ impl Planner {
         }
     }
 
-    /// The course's goals, scaled, in order.
+    /// The course's waypoints, scaled, in order (without their looks).
     pub fn goals(&self) -> &[(Pose2, Tolerance)] {
         &self.goals
     }
@@ -393,7 +453,7 @@ impl Planner {
     /// How many goals the whole run issues (retries aside), `None` for a course that loops
     /// forever.
     pub fn total_goals(&self) -> Option<u64> {
-        (self.loops != 0).then(|| self.goals.len() as u64 * u64::from(self.loops))
+        (self.loops != 0).then(|| self.stops.len() as u64 * u64::from(self.loops))
     }
 
     /// The controller's report, received at `now_s`. Reports on other goals (stale, or re-sent
@@ -445,11 +505,15 @@ impl Planner {
                 && self.holding
             {
                 let last = self.active.is_some_and(|g| g.last);
-                // The seed's dwell follows every waypoint but the last; a settle every one.
-                let hold_s = if last { self.settle_s } else { self.dwell_s.max(self.settle_s) };
+                let look = self.stops[self.index].look;
+                // The seed's dwell follows every waypoint but the last; a settle every one, and
+                // every look (the waypoint's own stop follows it).
+                let hold_s =
+                    if last || look { self.settle_s } else { self.dwell_s.max(self.settle_s) };
                 let held_s = now_s - t;
                 if let Some(end) = self.settle_end(held_s, hold_s) {
-                    left = Some(Left { index: self.index, held_s, end });
+                    let stop = self.stops[self.index];
+                    left = Some(Left { index: stop.waypoint, look: stop.look, held_s, end });
                     if last {
                         self.done = true;
                     } else {
@@ -460,11 +524,13 @@ impl Planner {
                 }
             }
         }
+        let stop = self.stops.get(self.index);
         PlannerOutput {
             goal: self.active,
             changed,
             done: self.done,
-            index: self.index,
+            index: stop.map_or(0, |s| s.waypoint),
+            look: stop.is_some_and(|s| s.look),
             count: self.goals.len(),
             loop_index: self.loop_index,
             left,
@@ -493,17 +559,17 @@ impl Planner {
 
     fn advance(&mut self) {
         self.index += 1;
-        if self.index == self.goals.len() {
+        if self.index == self.stops.len() {
             self.index = 0;
             self.loop_index = self.loop_index.wrapping_add(1);
         }
     }
 
     fn issue(&mut self) {
-        let Some(&(pose, tolerance)) = self.goals.get(self.index) else { return };
+        let Some(&Stop { pose, tolerance, .. }) = self.stops.get(self.index) else { return };
         let last = self.loops != 0
             && self.loop_index.wrapping_add(1) == self.loops
-            && self.index + 1 == self.goals.len();
+            && self.index + 1 == self.stops.len();
         self.active =
             Some(Goal { header: Header::default(), id: self.next_id, pose, tolerance, last });
         self.next_id = match self.next_id.wrapping_add(1) {

@@ -50,14 +50,16 @@ pub async fn run(node: &Node, course: &Course) -> Result<Finished> {
         let out = planner.step(clock.now_s());
         if let Some(left) = out.left {
             let (n, held_s, end) = (left.index + 1, left.held_s, left.end);
-            info!("goal {n}/{} held {held_s:.1} s after its arrival, until {end}", out.count);
+            let what = if left.look { "the look before goal" } else { "goal" };
+            info!("{what} {n}/{} held {held_s:.1} s after its arrival, until {end}", out.count);
         }
         if let Some(goal) = out.goal
             && (out.changed || resend_now)
         {
             if out.changed {
                 info!(
-                    "goal {}/{} (id {}): ({:.3}, {:.3}, {:.3})",
+                    "{} {}/{} (id {}): ({:.3}, {:.3}, {:.3})",
+                    if out.look { "looking first: goal" } else { "goal" },
                     out.index + 1,
                     out.count,
                     goal.id,

@@ -10,6 +10,9 @@
 //! is the number of visits before it that were reached, modulo the course's length; poses are
 //! never compared. A visit's outcome is the first of `Reached` / `Aborted` reported for its id
 //! (as the planner decides); a late report for an earlier id re-derives the waypoints after it.
+//! A waypoint with a look ([`crate::Waypoint::look_theta`]) is two goals in turn, the look
+//! first: [`WaypointResult::look`] marks it, and the waypoint's own visit counts the look's
+//! driving steps and time as its own (it is one drive there, ending in a turn).
 //!
 //! [`Planner`]: crate::Planner
 
@@ -22,6 +25,8 @@ use crate::Course;
 pub struct WaypointResult {
     /// Position in the course, 0-based.
     pub index: usize,
+    /// The look before the waypoint, not the waypoint (see the module docs).
+    pub look: bool,
     /// Loops completed before this visit (0 in the first).
     pub loop_index: u32,
     pub goal_id: u32,
@@ -69,6 +74,8 @@ pub enum Progress {
 pub struct CourseTracker {
     /// Waypoints in the course.
     count: usize,
+    /// One loop's goals: (waypoint, look), as the planner issues them.
+    stops: Vec<(usize, bool)>,
     /// Goals the whole run reaches, `None` for a course that loops forever.
     total: Option<u64>,
     /// In id order.
@@ -90,9 +97,12 @@ impl CourseTracker {
     /// allocate (the lockstep simulator's ticks allocate nothing).
     pub fn with_capacity(course: &Course, visits: usize) -> Self {
         let count = course.waypoints.len();
+        let stops: Vec<(usize, bool)> =
+            course.stops().iter().map(|s| (s.waypoint, s.look)).collect();
         Self {
             count,
-            total: (course.loops != 0).then(|| count as u64 * u64::from(course.loops)),
+            total: (course.loops != 0).then(|| stops.len() as u64 * u64::from(course.loops)),
+            stops,
             visits: Vec::with_capacity(visits),
             reached: 0,
             estimate: Pose2::default(),
@@ -123,16 +133,24 @@ impl CourseTracker {
         if goal.id == 0 || self.visits.last().is_some_and(|v| v.goal_id >= goal.id) {
             return false;
         }
-        let (index, loop_index) = self.place(self.reached);
+        let (index, look, loop_index) = self.place(self.reached);
+        // The drive there began with the look before it.
+        let (steps, issued_s) = match self.visits.last() {
+            Some(v) if v.look && !look && v.index == index && v.loop_index == loop_index => {
+                (v.steps, v.issued_s)
+            }
+            _ => (0, now_s),
+        };
         self.visits.push(WaypointResult {
             index,
+            look,
             loop_index,
             goal_id: goal.id,
             goal: goal.pose,
-            steps: 0,
+            steps,
             reached: false,
             aborted: false,
-            issued_s: now_s,
+            issued_s,
             finished_s: None,
             estimate: self.estimate,
             truth: self.truth,
@@ -185,13 +203,19 @@ impl CourseTracker {
         Some(if reached { Progress::Reached(visit) } else { Progress::Aborted(visit) })
     }
 
-    /// Every visit so far, in id order.
+    /// Every visit so far, in id order, looks included.
     pub fn results(&self) -> &[WaypointResult] {
         &self.visits
     }
 
-    /// Every visit, in id order, for a finished run.
-    pub fn into_results(self) -> Vec<WaypointResult> {
+    /// Every visit of a waypoint so far (its looks left out), in id order.
+    pub fn waypoint_results(&self) -> Vec<WaypointResult> {
+        self.visits.iter().filter(|v| !v.look).copied().collect()
+    }
+
+    /// [`CourseTracker::waypoint_results`], for a finished run.
+    pub fn into_results(mut self) -> Vec<WaypointResult> {
+        self.visits.retain(|v| !v.look);
         self.visits
     }
 
@@ -220,10 +244,13 @@ impl CourseTracker {
         self.unknown
     }
 
-    /// Waypoint and loop of the visit after `reached_before` reached visits.
-    fn place(&self, reached_before: u64) -> (usize, u32) {
-        let n = self.count.max(1) as u64;
-        ((reached_before % n) as usize, (reached_before / n).min(u64::from(u32::MAX)) as u32)
+    /// Waypoint, whether it is the look before it, and loop of the visit after
+    /// `reached_before` reached visits.
+    fn place(&self, reached_before: u64) -> (usize, bool, u32) {
+        let n = self.stops.len().max(1) as u64;
+        let (waypoint, look) =
+            self.stops.get((reached_before % n) as usize).copied().unwrap_or_default();
+        (waypoint, look, (reached_before / n).min(u64::from(u32::MAX)) as u32)
     }
 
     fn find(&self, id: u32) -> Option<usize> {
@@ -237,7 +264,8 @@ impl CourseTracker {
     fn replace_from(&mut self, first: usize) {
         let mut reached = self.visits[..first].iter().filter(|v| v.reached).count() as u64;
         for i in first..self.visits.len() {
-            (self.visits[i].index, self.visits[i].loop_index) = self.place(reached);
+            (self.visits[i].index, self.visits[i].look, self.visits[i].loop_index) =
+                self.place(reached);
             reached += u64::from(self.visits[i].reached);
         }
     }

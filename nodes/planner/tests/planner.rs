@@ -207,7 +207,7 @@ fn settle_sigma_holds_until_the_landmarks_have_pinned_the_estimate_down() {
     let out = p.step(3.0);
     assert!(out.changed && out.goal.unwrap().id == first.id + 1);
     let sure = SettleEnd::Sure { xy_m: 0.004, theta_rad: 0.004 };
-    assert_eq!(out.left, Some(Left { index: 0, held_s: 2.0, end: sure }));
+    assert_eq!(out.left, Some(Left { index: 0, look: false, held_s: 2.0, end: sure }));
     assert_eq!(sure.to_string(), "the estimate sure to 4.0 mm / 0.23 deg");
     // Not sooner than settle_s however sure: the drive back has that long to happen.
     let last = out.goal.unwrap();
@@ -317,4 +317,66 @@ fn an_aborted_goal_is_reissued_under_a_new_id() {
     assert!(!p.step(0.2).changed);
     p.on_status(&status(retry.id, GoalState::Reached), 0.3);
     assert_eq!(p.step(0.3).index, 1);
+}
+
+/// A waypoint with a `look_theta` is two goals: its position facing the look (held like any
+/// waypoint until the estimate is sure), then the waypoint itself; the course's other
+/// waypoints are one goal each, and the last goal is the last waypoint, never a look.
+#[test]
+fn a_waypoint_that_looks_first_is_two_goals() {
+    let c = course(
+        "waypoints = [\n  { pose = [1, 0, 0], look_theta = -0.5 },\n  [2, 0, 0],\n  \
+         { pose = [3, 1, 1.5], look_theta = 3.0 },\n]\nsettle_s = 1.0\n\
+         settle_sigma = { xy_m = 0.01, theta_rad = 0.01 }\n",
+    )
+    .unwrap();
+    let mut p = Planner::new(&c);
+    assert_eq!(p.total_goals(), Some(5));
+    assert_eq!(p.goals().len(), 3, "the waypoints, without their looks");
+    let mut issued = Vec::new();
+    let mut lefts = Vec::new();
+    let sure = [1e-6, 0.0, 0.0, 1e-6, 0.0, 1e-6];
+    let mut now = 0.0;
+    while !p.is_done() {
+        let out = p.step(now);
+        if let Some(left) = out.left {
+            lefts.push((left.index, left.look));
+        }
+        if out.done {
+            break;
+        }
+        let g = out.goal.unwrap();
+        if out.changed {
+            issued.push((out.index, out.look, g.pose, g.last));
+        }
+        p.on_pose(&sure);
+        p.on_status(&status(g.id, GoalState::Reached), now);
+        now += 0.05;
+        assert!(now < 100.0);
+    }
+    assert_eq!(
+        issued,
+        [
+            (0, true, Pose2::new(1.0, 0.0, -0.5), false),
+            (0, false, Pose2::new(1.0, 0.0, 0.0), false),
+            (1, false, Pose2::new(2.0, 0.0, 0.0), false),
+            (2, true, Pose2::new(3.0, 1.0, 3.0), false),
+            (2, false, Pose2::new(3.0, 1.0, 1.5), true),
+        ]
+    );
+    assert_eq!(lefts, [(0, true), (0, false), (1, false), (2, true), (2, false)]);
+    // Held for the settle like a waypoint: the look is left 1 s after its arrival at the
+    // earliest, not at its first `Reached`.
+    let mut p = Planner::new(&c);
+    let look = p.step(0.0).goal.unwrap();
+    p.on_pose(&sure);
+    p.on_status(&status(look.id, GoalState::Reached), 0.0);
+    assert!(!p.step(0.95).changed, "the look is held");
+    let out = p.step(1.0);
+    assert!(out.changed && !out.look && out.goal.unwrap().pose.theta == 0.0);
+    // Round trip, and a look that is not a number is refused where it is.
+    let again: Course = course(&toml::to_string(&c).unwrap()).unwrap();
+    assert_eq!(again, c);
+    let bad = course("waypoints = [{ pose = [1, 0, 0], look_theta = nan }]\n").unwrap_err();
+    assert!(bad.to_string().contains("waypoints.0.look_theta"), "{bad}");
 }

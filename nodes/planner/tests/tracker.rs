@@ -213,3 +213,31 @@ fn a_visit_scores_where_the_robot_first_arrived_and_where_it_settled() {
     t.on_status(&status(2, GoalState::Active), 1.7);
     assert_eq!(t.results()[0].settled_truth, Pose2::new(0.998, 0.0, 0.0));
 }
+
+/// A waypoint that looks first: the look is a visit of its own, marked, and the waypoint's
+/// visit after it counts the look's driving steps and time; the waypoints' results leave the
+/// looks out, and the next waypoint is placed after both.
+#[test]
+fn a_look_is_a_visit_of_its_own_and_the_waypoint_counts_its_drive() {
+    let c = course("waypoints = [{ pose = [1, 0, 0], look_theta = 1.0 }, [2, 0, 0]]\n");
+    let mut t = CourseTracker::new(&c);
+    t.on_goal(&goal(1), 0.0);
+    for _ in 0..3 {
+        t.on_status(&status(1, GoalState::Active), 0.5);
+    }
+    t.on_status(&status(1, GoalState::Reached), 1.0);
+    t.on_goal(&goal(2), 2.0);
+    t.on_status(&status(2, GoalState::Active), 2.5);
+    t.on_status(&status(2, GoalState::Reached), 3.0);
+    t.on_goal(&goal(3), 3.0);
+    assert_eq!(
+        t.results().iter().map(|v| (v.index, v.look)).collect::<Vec<_>>(),
+        [(0, true), (0, false), (1, false)]
+    );
+    let waypoint = t.results()[1];
+    assert_eq!((waypoint.steps, waypoint.issued_s, waypoint.finished_s), (4, 0.0, Some(3.0)));
+    t.on_status(&status(3, GoalState::Reached), 4.0);
+    assert!(t.is_done());
+    let results = t.into_results();
+    assert_eq!(results.iter().map(|v| v.goal_id).collect::<Vec<_>>(), [2, 3]);
+}

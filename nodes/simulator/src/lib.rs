@@ -24,7 +24,7 @@ pub use crate::core::{SimStep, SimulatorCore};
 
 use omni_mecanum::config::{Invalid, Validate};
 use omni_mecanum::robot::RobotConfig;
-use omni_mecanum::{Geometry, WheelCalibration, frames, integrate_body_twist};
+use omni_mecanum::{Geometry, MotorLag, WheelCalibration, frames, integrate_body_twist};
 use omni_protocol::{Pose2, Twist2, Wheel};
 use serde::{Deserialize, Serialize};
 
@@ -248,7 +248,8 @@ pub struct Plant {
     geometry: Geometry,
     /// The true calibration of each wheel.
     calibration: [WheelCalibration; 4],
-    motor_lag_s: f64,
+    /// The true wheels' response ([`omni_mecanum::lag`]).
+    motor_lag: MotorLag,
     lag_pieces: u32,
     /// 1 - slip, per body component.
     keep: Twist2,
@@ -276,7 +277,7 @@ impl Plant {
         Self {
             geometry: config.geometry.unwrap_or(robot.geometry),
             calibration,
-            motor_lag_s: config.motor_lag_s,
+            motor_lag: MotorLag::new(config.motor_lag_s),
             lag_pieces: config.lag_pieces.max(1),
             keep: Twist2::new(1.0 - s.vx, 1.0 - s.vy, 1.0 - s.wz),
             noise_rel: config.noise.omega_rel,
@@ -332,19 +333,15 @@ impl Plant {
                 *t *= 1.0 + self.noise_rel * self.rng.normal();
             }
         }
-        if self.motor_lag_s <= 0.0 {
+        if self.motor_lag.tau_s() <= 0.0 {
             self.omega = target;
             self.pose = integrate_body_twist(self.pose, self.body_twist(), dt_s);
             return self.pose;
         }
         let h = dt_s / f64::from(self.lag_pieces);
-        let decay = (-h / self.motor_lag_s).exp();
-        // Mean of target + (omega0 - target) * e^(-t/lag) over a piece: the transient's share.
-        let mean_share = self.motor_lag_s / h * (1.0 - decay);
+        let piece = self.motor_lag.over(h);
         for _ in 0..self.lag_pieces {
-            let mean: [f64; 4] =
-                std::array::from_fn(|i| target[i] + (self.omega[i] - target[i]) * mean_share);
-            self.omega = std::array::from_fn(|i| target[i] + (self.omega[i] - target[i]) * decay);
+            let mean: [f64; 4] = std::array::from_fn(|i| piece.hold(&mut self.omega[i], target[i]));
             let body = self.slipped(self.geometry.forward(mean));
             self.pose = integrate_body_twist(self.pose, body, h);
         }

@@ -315,6 +315,12 @@ fn plant_files_set_the_camera_and_errors_name_the_key() {
 
 /// The waypoints of a course file (the planner's format: `waypoints = [[x, y, theta], ...]`).
 fn course(name: &str) -> Vec<Pose2> {
+    course_with_looks(name).into_iter().map(|(pose, _)| pose).collect()
+}
+
+/// The waypoints of a course file with their `look_theta` (a waypoint is `[x, y, theta]` or
+/// `{ pose = [x, y, theta], look_theta = .. }`).
+fn course_with_looks(name: &str) -> Vec<(Pose2, Option<f64>)> {
     let text = std::fs::read_to_string(configs().join("courses").join(name)).unwrap();
     let value: toml::Table = toml::from_str(&text).unwrap();
     let waypoints = value["waypoints"].as_array().unwrap();
@@ -322,10 +328,53 @@ fn course(name: &str) -> Vec<Pose2> {
     waypoints
         .iter()
         .map(|w| {
-            let w = w.as_array().unwrap();
-            Pose2::new(num(&w[0]), num(&w[1]), num(&w[2]))
+            let (pose, look) = match w.as_table() {
+                Some(t) => (t["pose"].as_array().unwrap(), t.get("look_theta").map(num)),
+                None => (w.as_array().unwrap(), None),
+            };
+            (Pose2::new(num(&pose[0]), num(&pose[1]), num(&pose[2])), look)
         })
         .collect()
+}
+
+/// The seed's course in the arena: every waypoint sees a tag of the map from its own heading
+/// (nearer than 95 % of the camera's range: at the edge of it a tag is decoded some frames only,
+/// its range to 6 cm) or looks first (`look_theta`), and only the blind ones look; the look sees
+/// its tag with a margin on every limit (5 % of the range, 5 deg of the field of view and of
+/// the incidence), so that a robot a few centimetres and a degree off still sees it.
+#[test]
+fn the_seed_course_in_the_arena_looks_where_it_sees_no_tag() {
+    let robot: RobotConfig = load(&configs().join("plants/realistic-robot.toml")).unwrap();
+    let plant: PlantConfig = load(&configs().join("plants/realistic.toml")).unwrap();
+    let map: LandmarkMap = load(&configs().join("maps/arena-8.toml")).unwrap();
+    let cam = SimCamera::for_robot(&robot, &plant, &map);
+    let limits = plant.camera.unwrap();
+    let half_fov = robot.camera.as_ref().unwrap().fov_rad() / 2.0;
+    let mount = cam.mount();
+    let near = |o: &omni_landmarks::Observation| o.range_m <= 0.95 * limits.max_range_m;
+    let in_reach = |at: Pose2| cam.visible(at).filter(|(_, o)| near(o)).count();
+    let clear = |at: Pose2| {
+        cam.visible(at)
+            .filter(|(l, o)| {
+                near(o)
+                    && o.bearing_rad.abs() <= half_fov - 5f64.to_radians()
+                    && omni_landmarks::incidence_rad(at, mount, l)
+                        <= (limits.max_incidence_deg - 5.0).to_radians()
+            })
+            .count()
+    };
+    let mut looks = 0;
+    for (i, (pose, look)) in course_with_looks("seed-arena.toml").into_iter().enumerate() {
+        let Some(look) = look else {
+            assert!(in_reach(pose) >= 1, "waypoint {i} at {pose:?} sees no tag and does not look");
+            continue;
+        };
+        looks += 1;
+        assert_eq!(in_reach(pose), 0, "waypoint {i} at {pose:?} sees a tag: why look?");
+        let at = Pose2::new(pose.x, pose.y, look);
+        assert!(clear(at) >= 1, "waypoint {i} looks from {at:?} and sees no tag clearly");
+    }
+    assert_eq!(looks, 2, "the two blind waypoints look");
 }
 
 /// Walks every leg of `waypoints` from the origin (the start), the heading turning linearly

@@ -115,8 +115,9 @@ pub fn run_estimator(args: EstimatorArgs) -> Result<()> {
     let mount = robot.camera.as_ref().map_or(omni_landmarks::CameraMount::CENTRE, Into::into);
     let filter: omni_estimator::FilterConfig =
         configs::load_or(args.ekf.as_deref(), configs::ESTIMATOR)?;
-    let mut estimator =
-        omni_estimator::Estimator::new(robot.geometry, fallback).with_ekf(filter.ekf);
+    let mut estimator = omni_estimator::Estimator::new(robot.geometry, fallback)
+        .with_ekf(filter.ekf)
+        .with_motor_lag(robot.drive.motor_lag());
     if let Some(path) = &args.map {
         let map: omni_landmarks::LandmarkMap = omni_mecanum::config::load(path)?;
         info!("localizing against {} landmarks of {}", map.len(), path.display());

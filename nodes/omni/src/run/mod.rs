@@ -35,4 +35,7 @@ pub struct StackFiles {
     /// [default: the built-in configs/estimator/default.toml].
     #[arg(long, value_name = "FILE")]
     pub ekf: Option<PathBuf>,
+    /// Where the robot starts (estimate and truth): x,y,theta (m, m, rad).
+    #[arg(long, value_name = "X,Y,THETA", default_value = "0,0,0", allow_hyphen_values = true)]
+    pub initial_pose: String,
 }

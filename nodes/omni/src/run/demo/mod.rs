@@ -125,6 +125,11 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(seed) = args.files.seed {
         file.set_arg("simulator", "--seed", &seed.to_string())?;
     }
+    // Checked here: a typo is one clear error before any process starts.
+    if configs::parse_pose(&args.files.initial_pose)? != Pose2::default() {
+        file.set_arg("simulator", "--initial-pose", &args.files.initial_pose)?;
+        file.set_arg("estimator", "--initial-pose", &args.files.initial_pose)?;
+    }
     if !args.no_record {
         // The recorder is one more process, started right after the router.
         file.processes.insert(
@@ -138,9 +143,10 @@ pub fn run(args: Args) -> Result<()> {
             },
         );
     }
-    // The demo ends the launch itself once it has seen the last waypoint reached (and, with
-    // --stats, measured the idle nodes); the planner exiting at the end is expected. The course
-    // starts only once the demo is listening, so it sees every goal from the first.
+    // The demo ends the launch itself once it has seen the last waypoint reached and the planner
+    // leave (after the last waypoint's settle; and, with --stats, once it has measured the idle
+    // nodes); the planner exiting at the end is expected. The course starts only once the demo
+    // is listening, so it sees every goal from the first.
     for p in file.processes.iter_mut().filter(|p| p.name == "planner") {
         p.until_exit = false;
     }

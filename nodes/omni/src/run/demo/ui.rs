@@ -112,6 +112,7 @@ mod tests {
     fn lines_name_the_waypoint_and_the_error() {
         let v = WaypointResult {
             index: 1,
+            look: false,
             loop_index: 0,
             goal_id: 2,
             goal: Pose2::new(1.0, 0.0, 0.0),

@@ -20,6 +20,9 @@ pub struct Watch {
     truth: Option<Pose2>,
     pub samples: Vec<TrajectorySample>,
     pub first_motion_s: Option<f64>,
+    /// The planner has left (its liveliness token is gone): it exits once the course is done,
+    /// after the last waypoint's settle, which the tracker's last `Reached` comes before.
+    planner_gone: bool,
 }
 
 impl Watch {
@@ -32,6 +35,7 @@ impl Watch {
             truth: None,
             samples: Vec::new(),
             first_motion_s: None,
+            planner_gone: false,
         }
     }
 
@@ -39,9 +43,10 @@ impl Watch {
         self.started.elapsed().as_secs_f64()
     }
 
-    /// Every goal of the course was reached.
+    /// Every goal of the course was reached and the planner has finished (the last
+    /// waypoint's settle included: the final pose is where the robot stands after it).
     pub fn done(&self) -> bool {
-        self.tracker.is_done()
+        self.tracker.is_done() && self.planner_gone
     }
 
     /// Watches until the course is done or `timeout` passes. `watcher` is the liveliness name
@@ -58,6 +63,14 @@ impl Watch {
         let mut poses = node.subscriber::<PoseEstimate>().await?;
         let mut truths = node.subscriber_on::<PoseEstimate>(Topic::SimTruth).await?;
         let mut twists = node.latest::<TwistCmd>().await?;
+        let planner = node
+            .session()
+            .liveliness()
+            .declare_subscriber(node.robot().alive_key("planner")?)
+            // The token as it is now first: its undeclaring later is then one zenoh knows.
+            .history(true)
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot watch the planner's liveliness: {e}"))?;
         // Listening now: let the planner start the course.
         let ready = node.robot().alive_key(watcher)?;
         let _ready = node
@@ -77,7 +90,9 @@ impl Watch {
                 }
                 Some(s) = statuses.recv() => {
                     let now = self.now_s();
-                    if let Some(Progress::Reached(v)) = self.tracker.on_status(&s.msg, now) {
+                    if let Some(Progress::Reached(v)) = self.tracker.on_status(&s.msg, now)
+                        && !v.look
+                    {
                         screen.line(&ui::reached_line(&v, self.tracker.waypoint_count(), now));
                     }
                 }
@@ -90,6 +105,9 @@ impl Watch {
                         truth: self.truth,
                         covariance: Some(p.msg.covariance),
                     });
+                }
+                Ok(s) = planner.recv_async(), if !self.planner_gone => {
+                    self.planner_gone = s.kind() == zenoh::sample::SampleKind::Delete;
                 }
                 Some(t) = truths.recv() => {
                     self.truth = Some(t.msg.pose);
@@ -116,7 +134,7 @@ impl Watch {
     /// The run in the shape `omni simulate` prints.
     pub fn outcome(&self) -> Outcome {
         Outcome {
-            waypoints: self.tracker.results().to_vec(),
+            waypoints: self.tracker.waypoint_results(),
             final_estimate: self.pose.unwrap_or_default(),
             final_truth: self.truth.unwrap_or_default(),
             // Status reports while driving (see `Counts::Statuses`), not control ticks.

@@ -61,9 +61,6 @@ pub struct Args {
     /// Give up after this many simulated seconds [default: 120 s per goal].
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub max_time: Option<f64>,
-    /// Where the robot starts (estimate and truth): x,y,theta (m, m, rad).
-    #[arg(long, value_name = "X,Y,THETA", default_value = "0,0,0", allow_hyphen_values = true)]
-    pub initial_pose: String,
     /// With `--slam`: write the map built to this file (it loads with `--map`).
     #[arg(long, value_name = "FILE.toml", requires = "slam")]
     pub write_map: Option<PathBuf>,
@@ -145,7 +142,7 @@ pub fn prepare(args: &Args) -> anyhow::Result<Prepared> {
             course,
             plant,
             dt_s,
-            initial: configs::parse_pose(&args.initial_pose)?,
+            initial: configs::parse_pose(&args.files.initial_pose)?,
             localization,
             ekf: filter.ekf,
         },
