@@ -199,11 +199,23 @@ async fn ends_with_zeros(prefix: &str, how: &str) {
     };
     let status = proc.wait_exit(Duration::from_secs(10)).expect("teleop exits");
     assert!(status.success(), "{how}: {status}\n{}", proc.log());
-    let after = rig.twists_since(ended);
     assert!(rig.twists_since(start).iter().any(|(_, t)| t.twist.vy < 0.0), "it drove");
-    // The hold's expiry alone sends 3 zeros; the way out sends 5 more.
-    assert!(zeros(&after) >= 5, "{how}: zeros on the way out: {after:?}");
-    assert_eq!(after.last().map(|(_, t)| t.twist), Some(omni_protocol::Twist2::ZERO));
+    // The hold's expiry sends 3 zeros and the way out 5 more, on `cmd/twist` (congestion
+    // control Drop, by design: the newest command wins), so a loaded router may drop some and
+    // the last may still be on its way when the process has exited (a loaded loop run: 3 of
+    // the 8 arrived, seq 7 and 8 dropped). What the path promises: in order, and the newest,
+    // the last word, is a zero.
+    let stopped = |t: &[(Instant, TwistCmd)]| {
+        t.last().is_some_and(|(_, t)| t.twist == omni_protocol::Twist2::ZERO)
+    };
+    until("a zero, the last twist seen", Duration::from_secs(5), || {
+        stopped(&rig.twists_since(ended))
+    })
+    .await;
+    let after = rig.twists_since(ended);
+    let seqs: Vec<u64> = after.iter().map(|(_, t)| t.header.seq).collect();
+    assert!(seqs.windows(2).all(|w| w[0] < w[1]), "{how}: out of order: {after:?}");
+    assert!(zeros(&after) >= 1, "{how}: zeros on the way out: {after:?}");
     let first_zero = after.iter().find(|(_, t)| t.twist == omni_protocol::Twist2::ZERO).unwrap();
     assert!(first_zero.0 - ended < Duration::from_millis(200), "{how}: zeros at once: {after:?}");
     if let Some(term) = term {

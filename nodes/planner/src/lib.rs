@@ -90,11 +90,13 @@ pub struct Waypoint {
     /// toward a landmark the camera cannot see from `pose.theta`), settle there, then turn to
     /// `pose.theta`.
     pub look_theta: Option<f64>,
+    /// Overrides the course's `settle_s` for this waypoint, seconds (not for its look).
+    pub settle_s: Option<f64>,
 }
 
 impl Waypoint {
     pub const fn new(x: f64, y: f64, theta: f64) -> Self {
-        Self { pose: Pose2::new(x, y, theta), tolerance: None, look_theta: None }
+        Self { pose: Pose2::new(x, y, theta), tolerance: None, look_theta: None, settle_s: None }
     }
 }
 
@@ -106,6 +108,8 @@ struct DetailedWaypoint {
     tolerance: Option<ToleranceSpec>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     look_theta: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    settle_s: Option<f64>,
 }
 
 impl<'de> Deserialize<'de> for Waypoint {
@@ -116,7 +120,7 @@ impl<'de> Deserialize<'de> for Waypoint {
             fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
                 f.write_str(
                     "a waypoint [x, y, theta] or { pose = [x, y, theta], tolerance = {..}, \
-                     look_theta = .. }",
+                     look_theta = .., settle_s = .. }",
                 )
             }
             fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> Result<Waypoint, A::Error> {
@@ -130,6 +134,7 @@ impl<'de> Deserialize<'de> for Waypoint {
                     pose: Pose2::new(x, y, theta),
                     tolerance: w.tolerance,
                     look_theta: w.look_theta,
+                    settle_s: w.settle_s,
                 })
             }
         }
@@ -140,11 +145,11 @@ impl<'de> Deserialize<'de> for Waypoint {
 impl Serialize for Waypoint {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         let pose = [self.pose.x, self.pose.y, self.pose.theta];
-        match (self.tolerance, self.look_theta) {
-            (None, None) => pose.serialize(s),
-            (tolerance, look_theta) => {
-                DetailedWaypoint { pose, tolerance, look_theta }.serialize(s)
-            }
+        let (tolerance, look_theta, settle_s) = (self.tolerance, self.look_theta, self.settle_s);
+        if tolerance.is_none() && look_theta.is_none() && settle_s.is_none() {
+            pose.serialize(s)
+        } else {
+            DetailedWaypoint { pose, tolerance, look_theta, settle_s }.serialize(s)
         }
     }
 }
@@ -246,6 +251,15 @@ impl Validate for Course {
                     format!("must be a finite number (radians), got {look}"),
                 ));
             }
+            if let Some(v) = w.settle_s {
+                let most = if self.settle_sigma.is_some() { self.settle_max_s } else { f64::MAX };
+                if !(v.is_finite() && (0.0..=most).contains(&v)) {
+                    return Err(Invalid::new(
+                        format!("{key}.settle_s"),
+                        format!("must be a number from 0 to settle_max_s ({most}), got {v}"),
+                    ));
+                }
+            }
         }
         if !(self.scale.is_finite() && self.scale > 0.0) {
             return Err(Invalid::new(
@@ -287,6 +301,8 @@ pub struct Stop {
     pub waypoint: usize,
     /// The look before the waypoint (see [`Waypoint::look_theta`]).
     pub look: bool,
+    /// Its own settle (a waypoint's `settle_s`), seconds; `None`: the course's.
+    pub settle_s: Option<f64>,
 }
 
 impl Course {
@@ -298,9 +314,9 @@ impl Course {
         {
             if let Some(look_theta) = w.look_theta {
                 let pose = Pose2::new(pose.x, pose.y, look_theta);
-                stops.push(Stop { pose, tolerance, waypoint, look: true });
+                stops.push(Stop { pose, tolerance, waypoint, look: true, settle_s: None });
             }
-            stops.push(Stop { pose, tolerance, waypoint, look: false });
+            stops.push(Stop { pose, tolerance, waypoint, look: false, settle_s: w.settle_s });
         }
         stops
     }
@@ -475,7 +491,10 @@ impl Planner {
                 self.reached_at_s = Some(now_s);
                 self.sigma_at_reach = self.sigma;
                 self.holding = true;
-                if goal.last && self.settle_s <= TIME_EPSILON_S && self.settle_sigma.is_none() {
+                if goal.last
+                    && self.stop_settle_s() <= TIME_EPSILON_S
+                    && self.settle_sigma.is_none()
+                {
                     self.done = true;
                 }
             }
@@ -508,8 +527,8 @@ impl Planner {
                 let look = self.stops[self.index].look;
                 // The seed's dwell follows every waypoint but the last; a settle every one, and
                 // every look (the waypoint's own stop follows it).
-                let hold_s =
-                    if last || look { self.settle_s } else { self.dwell_s.max(self.settle_s) };
+                let settle_s = self.stop_settle_s();
+                let hold_s = if last || look { settle_s } else { self.dwell_s.max(settle_s) };
                 let held_s = now_s - t;
                 if let Some(end) = self.settle_end(held_s, hold_s) {
                     let stop = self.stops[self.index];
@@ -555,6 +574,11 @@ impl Planner {
             // Getting surer, or no estimate heard: only settle_max_s ends it.
             _ => (held_s >= self.settle_max_s - TIME_EPSILON_S).then_some(SettleEnd::MaxTime),
         }
+    }
+
+    /// The settle of the goal being pursued: its waypoint's own, or the course's.
+    fn stop_settle_s(&self) -> f64 {
+        self.stops.get(self.index).and_then(|s| s.settle_s).unwrap_or(self.settle_s)
     }
 
     fn advance(&mut self) {

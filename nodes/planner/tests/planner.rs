@@ -380,3 +380,42 @@ fn a_waypoint_that_looks_first_is_two_goals() {
     let bad = course("waypoints = [{ pose = [1, 0, 0], look_theta = nan }]\n").unwrap_err();
     assert!(bad.to_string().contains("waypoints.0.look_theta"), "{bad}");
 }
+
+/// A waypoint's own `settle_s` holds it that long, and only it; the others keep the course's.
+/// Past `settle_max_s` (with `settle_sigma`), or not a number, it is refused where it is.
+#[test]
+fn a_waypoints_own_settle_holds_it_and_only_it() {
+    let c = course(
+        "waypoints = [{ pose = [0, 0, 0], settle_s = 3.0 }, [1, 0, 0], [2, 0, 0]]\nsettle_s = 0.5\n",
+    )
+    .unwrap();
+    let mut p = Planner::new(&c);
+    let mut held = Vec::new();
+    let mut now = 0.0;
+    while !p.is_done() {
+        let out = p.step(now);
+        if let Some(left) = out.left {
+            held.push((left.index, (left.held_s * 100.0).round() / 100.0));
+        }
+        if out.done {
+            break;
+        }
+        p.on_status(&status(out.goal.unwrap().id, GoalState::Reached), now);
+        now += 0.05;
+        assert!(now < 100.0);
+    }
+    assert_eq!(held, [(0, 3.0), (1, 0.5), (2, 0.5)]);
+    let again: Course = course(&toml::to_string(&c).unwrap()).unwrap();
+    assert_eq!(again, c);
+    for (text, key) in [
+        ("waypoints = [{ pose = [1, 0, 0], settle_s = -1 }]\n", "waypoints.0.settle_s"),
+        (
+            "waypoints = [[0, 0, 0], { pose = [1, 0, 0], settle_s = 9 }]\nsettle_s = 1\n\
+             settle_sigma = { xy_m = 0.01, theta_rad = 0.01 }\nsettle_max_s = 8\n",
+            "waypoints.1.settle_s",
+        ),
+    ] {
+        let err = course(text).unwrap_err().to_string();
+        assert!(err.contains(key), "{text}: {err}");
+    }
+}
