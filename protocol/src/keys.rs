@@ -156,10 +156,12 @@ pub enum Topic {
     SimTruth,
     SenseLandmarks,
     StateMap,
+    /// Camera frames ([`crate::image`]: their own encoding, not bincode).
+    SenseImage,
 }
 
 impl Topic {
-    pub const ALL: [Topic; 12] = [
+    pub const ALL: [Topic; 13] = [
         Topic::PlanGoal,
         Topic::PlanStatus,
         Topic::CmdTwist,
@@ -172,6 +174,7 @@ impl Topic {
         Topic::SimTruth,
         Topic::SenseLandmarks,
         Topic::StateMap,
+        Topic::SenseImage,
     ];
 
     /// Whether the topic has one key per command source (`cmd/twist/<source>`).
@@ -194,6 +197,7 @@ impl Topic {
             Topic::SimTruth => "sim/truth",
             Topic::SenseLandmarks => "sense/landmarks",
             Topic::StateMap => "state/map",
+            Topic::SenseImage => "sense/image",
         }
     }
 
@@ -267,7 +271,7 @@ impl FromStr for Key {
 
 /// Short names for a robot's topics on the command line: `omni echo pose` is
 /// `omni echo state/pose`.
-pub const ALIASES: [(&str, Topic); 12] = [
+pub const ALIASES: [(&str, Topic); 13] = [
     ("pose", Topic::StatePose),
     ("wheels", Topic::StateWheels),
     ("bridge", Topic::StateBridge),
@@ -280,6 +284,7 @@ pub const ALIASES: [(&str, Topic); 12] = [
     ("truth", Topic::SimTruth),
     ("landmarks", Topic::SenseLandmarks),
     ("map", Topic::StateMap),
+    ("image", Topic::SenseImage),
 ];
 
 impl Topic {

@@ -3,7 +3,8 @@
 //! * [`common`]: the building blocks (header, pose, twist, wheel order).
 //! * One module per direction of flow: [`plan`] (planner <-> controller), [`cmd`] (to the
 //!   actuators), [`state`] (from the robot and the estimator), [`sense`] (what the robot's
-//!   sensors perceive), [`map`] (the estimator's landmark map).
+//!   sensors perceive; camera frames in [`image`], their own raw layout), [`map`] (the
+//!   estimator's landmark map).
 //! * [`keys`]: the Zenoh key expressions `omni/<robot>/<topic>`.
 //! * [`codec`]: the one place that knows the byte format (version byte + bincode 2).
 //!
@@ -14,6 +15,7 @@ mod bounded;
 pub mod cmd;
 pub mod codec;
 pub mod common;
+pub mod image;
 pub mod keys;
 pub mod map;
 pub mod plan;
@@ -23,6 +25,7 @@ pub mod state;
 pub use cmd::{EStop, EStopRelease, TwistCmd, WheelDutyCmd};
 pub use codec::{AnyMessage, DecodeError, Message, decode, encode};
 pub use common::{Header, Pose2, Twist2, Wheel};
+pub use image::{IMAGE_ENCODING, ImageError, ImageFrame, PixelFormat};
 pub use keys::{Key, KeyArgError, KeyError, RobotName, RobotScope, SourceName, Topic};
 pub use map::{DetectionCounts, LandmarkMapState, MAX_LANDMARKS, MapLandmark};
 pub use plan::{Goal, GoalState, GoalStatus, Hold, Tolerance};

@@ -559,3 +559,17 @@ fn the_largest_bridge_status_fits_the_decode_limit() {
 fn decode_limit_is_small() {
     const { assert!(DECODE_LIMIT_BYTES <= 4096) };
 }
+
+#[test]
+fn wire_md_image_dump_is_exact() {
+    let frame = omni_protocol::ImageFrame {
+        header: omni_protocol::Header::new(3, 2000),
+        capture_stamp_ns: 1500,
+        width_px: 4,
+        height_px: 2,
+        format: omni_protocol::PixelFormat::Gray8,
+        pixels: vec![0x00, 0x40, 0x80, 0xff, 0x10, 0x20, 0x30, 0x40],
+    };
+    assert_eq!(hex(&wire_dump("Image")), hex(&frame.encode()));
+    assert_eq!(omni_protocol::ImageFrame::decode(&wire_dump("Image")), Ok(frame));
+}

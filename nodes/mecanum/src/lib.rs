@@ -8,13 +8,16 @@
 //!   the estimator's prediction).
 //! * [`drive`]: body twist -> four MegaPi duties (saturation, quantisation, dead zone, wiring),
 //!   the one mapping the motor bridge and the simulator both use.
-//! * [`robot`]: `robot.toml`, loaded and validated.
+//! * [`robot`]: `robot.toml`, loaded and validated; [`camera`]: its camera's intrinsics (a
+//!   pinhole with lens distortion: a pixel from a point, a ray from a pixel).
+//! * [`rng`]: a small seeded generator (the simulators' noise repeats exactly).
 //! * [`safety`] and [`intake`]: the command gate (sources by rank, deadman, e-stop) and the
 //!   decoder in front of it that the motor bridge and the simulator share.
 //! * [`config`]: TOML loading whose errors name the file, the key and the line (every config of
 //!   every node goes through it).
 
 pub mod calibration;
+pub mod camera;
 pub mod config;
 pub mod drive;
 pub mod fit;
@@ -22,6 +25,7 @@ pub mod frames;
 pub mod intake;
 pub mod kinematics;
 pub mod lag;
+pub mod rng;
 pub mod robot;
 pub mod safety;
 pub mod se2;
@@ -31,6 +35,7 @@ pub use drive::{DriveError, DriveModel, DriveOutput, MotorWiring, Slowest};
 pub use intake::{Heard, Intake, StatusKey, StatusPacer};
 pub use kinematics::Geometry;
 pub use lag::{LagStep, MotorLag};
+pub use rng::Rng;
 pub use robot::{CameraConfig, RobotConfig, Safety};
 pub use safety::{GateError, GateState, SafetyGate};
 pub use se2::{integrate_body_twist, wrap_angle};

@@ -6,6 +6,7 @@ use omni_protocol::{SourceName, Wheel};
 use serde::{Deserialize, Serialize};
 
 use crate::calibration::{DeadZoneMode, MEGAPI_MAX_DUTY, WheelCalibration};
+use crate::camera::PinholeCamera;
 use crate::config::{Invalid, Validate};
 use crate::drive::{DriveModel, MotorWiring};
 use crate::kinematics::Geometry;
@@ -44,6 +45,11 @@ pub struct CameraConfig {
     /// The horizontal field of view, degrees (a tag is seen within +-fov/2 of the axis).
     #[serde(default = "default_fov_deg")]
     pub fov_deg: f64,
+    /// `[camera.intrinsics]`: the image size, focal lengths, principal point and distortion a
+    /// calibration gives (OpenCV's `camera_matrix` and `distortion_coefficients`); absent: an
+    /// ideal 640 x 480 pinhole spanning `fov_deg` ([`CameraConfig::pinhole`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub intrinsics: Option<PinholeCamera>,
 }
 
 fn default_fov_deg() -> f64 {
@@ -56,7 +62,21 @@ impl CameraConfig {
         self.fov_deg.to_radians()
     }
 
+    /// The camera's intrinsics: `[camera.intrinsics]`, or an ideal 640 x 480 pinhole whose
+    /// image spans `fov_deg` across.
+    pub fn pinhole(&self) -> PinholeCamera {
+        self.intrinsics.unwrap_or_else(|| PinholeCamera::ideal(640, 480, self.fov_rad()))
+    }
+
     fn validate(&self) -> Result<(), Invalid> {
+        if let Some(intrinsics) = &self.intrinsics {
+            intrinsics.validate().map_err(|e| {
+                Invalid::new(
+                    format!("camera.intrinsics.{}", e.field),
+                    format!("{}, got {}", e.rule, e.value),
+                )
+            })?;
+        }
         for (key, v, limit) in [("x_m", self.x_m, 2.0), ("y_m", self.y_m, 2.0)] {
             if !(v.is_finite() && v.abs() <= limit) {
                 return Err(Invalid::new(
@@ -361,6 +381,29 @@ mod tests {
         assert!(error(&with("x_m = 0.05", "x_m = nan")).contains("camera.x_m"));
         assert!(error(&with("yaw_deg = 0.0", "yaw_deg = 1000.0")).contains("camera.yaw_deg"));
         let unknown = error(&with("[camera]\n", "[camera]\nz_m = 0.3\n"));
+        assert!(unknown.contains("unknown field"), "{unknown}");
+    }
+
+    #[test]
+    fn the_camera_intrinsics_default_to_an_ideal_pinhole_and_are_checked_by_key() {
+        let camera = RobotConfig::seed().camera.unwrap();
+        assert_eq!(camera.pinhole(), PinholeCamera::ideal(640, 480, 70f64.to_radians()));
+        let intrinsics = "fov_deg = 70.0\n\n[camera.intrinsics]\nwidth_px = 1280\nheight_px = 720\n\
+                          fx_px = 900.0\nfy_px = 901.0\ncx_px = 640.5\ncy_px = 360.5\nk1 = -0.1\n";
+        let robot =
+            parse::<RobotConfig>("robot.toml", &with("fov_deg = 70.0", intrinsics)).unwrap();
+        let pinhole = robot.camera.unwrap().pinhole();
+        assert_eq!(
+            (pinhole.width_px, pinhole.fx_px, pinhole.k1, pinhole.k2),
+            (1280, 900.0, -0.1, 0.0)
+        );
+        let bad =
+            error(&with("fov_deg = 70.0", &intrinsics.replace("cx_px = 640.5", "cx_px = 2000.0")));
+        assert!(
+            bad.contains("camera.intrinsics.cx_px: must lie inside the image, got 2000"),
+            "{bad}"
+        );
+        let unknown = error(&with("fov_deg = 70.0", &format!("{intrinsics}skew = 0.1\n")));
         assert!(unknown.contains("unknown field"), "{unknown}");
     }
 }

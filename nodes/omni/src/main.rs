@@ -32,6 +32,8 @@ enum Command {
     Estimator(node::EstimatorArgs),
     /// Node: the simulated robot, in place of the motor bridge.
     Simulator(node::SimulatorArgs),
+    /// Node: the AprilTag detector, camera frames -> sense/landmarks.
+    Tags(node::tags::Args),
     /// Node: owns the MegaPi serial port; the robot's safety layer.
     MotorBridge(node::motor_bridge::Args),
     /// A Zenoh router: the rendezvous the other nodes connect to.
@@ -77,6 +79,7 @@ fn main() -> ExitCode {
         Command::Controller(a) => node::run_controller(a),
         Command::Estimator(a) => node::run_estimator(a),
         Command::Simulator(a) => node::run_simulator(a),
+        Command::Tags(a) => node::tags::run(a),
         Command::MotorBridge(a) => node::motor_bridge::run(a),
         Command::Router(a) => node::run_router(a),
         Command::Drive(a) => operate::drive::run(a),

@@ -47,12 +47,21 @@ impl Qos {
         express: true,
     };
 
+    /// Camera frames: dropped under congestion like every sensor stream (the newest frame is
+    /// the one worth seeing), but batched and below the default priority: a frame is
+    /// hundreds of kilobytes, and on a shared link it must not delay a twist or a wheel state.
+    pub const IMAGE: Qos = Qos {
+        congestion_control: CongestionControl::Drop,
+        priority: Priority::DataLow,
+        express: false,
+    };
     /// The QoS of `topic`.
     pub const fn of(topic: Topic) -> Qos {
         match topic {
             Topic::CmdTwist | Topic::CmdWheelDuty => Qos::COMMAND,
             Topic::CmdEStop | Topic::CmdEStopRelease => Qos::ESTOP,
             Topic::SenseLandmarks => Qos::SENSE,
+            Topic::SenseImage => Qos::IMAGE,
             Topic::PlanGoal
             | Topic::PlanStatus
             | Topic::StateWheels
@@ -114,9 +123,12 @@ mod tests {
     fn commands_and_sensors_drop_everything_else_blocks() {
         for topic in Topic::ALL {
             let qos = Qos::of(topic);
-            assert!(qos.express, "{topic:?}");
-            let drop =
-                matches!(topic, Topic::CmdTwist | Topic::CmdWheelDuty | Topic::SenseLandmarks);
+            // Frames are batched and below the default priority; everything else is express.
+            assert_eq!(qos.express, topic != Topic::SenseImage, "{topic:?}");
+            let drop = matches!(
+                topic,
+                Topic::CmdTwist | Topic::CmdWheelDuty | Topic::SenseLandmarks | Topic::SenseImage
+            );
             assert_eq!(qos.congestion_control == CongestionControl::Drop, drop, "{topic:?}");
         }
         assert_eq!(Qos::of_key("omni/r1/cmd/twist/teleop"), Qos::COMMAND);
@@ -125,6 +137,7 @@ mod tests {
         assert_eq!(Qos::ESTOP.priority, Priority::RealTime);
         assert_eq!(Qos::of_key("somewhere/else"), Qos::STATE);
         assert_eq!(Qos::of_key("omni/r1/sense/landmarks"), Qos::SENSE);
+        assert_eq!(Qos::of_key("omni/r1/sense/image").priority, Priority::DataLow);
     }
 
     #[test]

@@ -44,6 +44,11 @@ pub struct PlantCamera {
     pub dropout: f64,
     /// The probability that a detection carries another landmark's id (0).
     pub outlier: f64,
+    /// `[camera.render]`: how frames are drawn when the simulator renders them
+    /// (`--camera rendered`) instead of modelling a detector: background, levels, exposure,
+    /// blur and noise ([`omni_tags::RenderOptions`]; the noise, dropout and latency above
+    /// are then the real detector's own).
+    pub render: omni_tags::RenderOptions,
 }
 
 impl Default for PlantCamera {
@@ -60,6 +65,7 @@ impl Default for PlantCamera {
             yaw_sigma_deg: 2.0,
             dropout: 0.05,
             outlier: 0.0,
+            render: omni_tags::RenderOptions::DEFAULT,
         }
     }
 }
@@ -78,6 +84,7 @@ impl PlantCamera {
         yaw_sigma_deg: 0.0,
         dropout: 0.0,
         outlier: 0.0,
+        render: omni_tags::RenderOptions::DEFAULT,
     };
 
     pub(crate) fn validate(&self) -> Result<(), Invalid> {
@@ -121,7 +128,47 @@ impl PlantCamera {
         for (key, p) in [("dropout", c.dropout), ("outlier", c.outlier)] {
             within(key, p, (0.0..=1.0).contains(&p), "a probability 0..=1")?;
         }
-        Ok(())
+        c.render.validate().map_err(|e| Invalid::new("camera.render", e))
+    }
+}
+
+/// A camera's frame clock: when images are taken, at `rate_hz`. The simulated detector's
+/// camera and the rendered camera keep time by it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameClock {
+    rate_hz: f64,
+    /// The time of a capture on schedule and how many periods after it the next one is due;
+    /// `None` until the first capture, which is at once.
+    schedule: Option<(f64, u64)>,
+}
+
+impl FrameClock {
+    pub fn new(rate_hz: f64) -> Self {
+        Self { rate_hz, schedule: None }
+    }
+
+    /// Whether an image is taken at `t_s` (the first call always, then every 1 / `rate_hz`).
+    pub fn tick(&mut self, t_s: f64) -> bool {
+        if self.next_s().is_some_and(|next| t_s < next - EPS_S) {
+            return false;
+        }
+        // On schedule (counted from its origin, so rounding does not add up over a long run),
+        // like a camera's frame clock; a tick more than half a period late starts the schedule
+        // again from now, so two images are never closer than half a period (no catch-up burst
+        // after a stall).
+        let half_period_s = 0.5 / self.rate_hz;
+        self.schedule = match (self.schedule, self.next_s()) {
+            (Some((origin_s, n)), Some(next)) if t_s - next <= half_period_s => {
+                Some((origin_s, n + 1))
+            }
+            _ => Some((t_s, 1)),
+        };
+        true
+    }
+
+    /// When the next image is due; `None` before the first (due at once).
+    pub fn next_s(&self) -> Option<f64> {
+        self.schedule.map(|(origin_s, n)| origin_s + n as f64 / self.rate_hz)
     }
 }
 
@@ -168,9 +215,7 @@ pub struct SimCamera {
     field: Field,
     config: PlantCamera,
     rng: Rng,
-    /// The time of a capture on schedule and how many periods after it the next one is due;
-    /// `None` until the first capture, which is at once.
-    schedule: Option<(f64, u64)>,
+    clock: FrameClock,
     /// Captured, not yet delivered, oldest first.
     pending: VecDeque<Frame>,
     /// Lists handed back ([`SimCamera::recycle`]), so a long run allocates nothing per frame.
@@ -206,7 +251,7 @@ impl SimCamera {
             },
             config,
             rng: Rng::new(seed ^ Self::SEED_SALT),
-            schedule: None,
+            clock: FrameClock::new(config.rate_hz),
             pending: VecDeque::with_capacity(SPARE_MAX),
             spare,
         }
@@ -254,20 +299,9 @@ impl SimCamera {
     /// Takes an image at `t_s` from the true pose `truth` if one is due (the first call always,
     /// then every 1 / `rate_hz`); whether it did. Its frame is delivered by [`SimCamera::due`].
     pub fn capture(&mut self, t_s: f64, truth: Pose2) -> bool {
-        if self.next_capture_s().is_some_and(|next| t_s < next - EPS_S) {
+        if !self.clock.tick(t_s) {
             return false;
         }
-        // On schedule (counted from its origin, so rounding does not add up over a long run),
-        // like a camera's frame clock; a tick more than half a period late starts the schedule
-        // again from now, so two images are never closer than half a period (no catch-up burst
-        // after a stall).
-        let half_period_s = 0.5 / self.config.rate_hz;
-        self.schedule = match (self.schedule, self.next_capture_s()) {
-            (Some((origin_s, n)), Some(next)) if t_s - next <= half_period_s => {
-                Some((origin_s, n + 1))
-            }
-            _ => Some((t_s, 1)),
-        };
         let mut detections = self.spare.pop().unwrap_or_default();
         detections.clear();
         let Self { landmarks, field, config: c, rng, .. } = self;
@@ -329,10 +363,6 @@ impl SimCamera {
         self.due(now_s)
     }
 
-    fn next_capture_s(&self) -> Option<f64> {
-        self.schedule.map(|(origin_s, n)| origin_s + n as f64 / self.config.rate_hz)
-    }
-
     /// Hands a delivered frame's list back for reuse.
     pub fn recycle(&mut self, frame: Frame) {
         if self.spare.len() < SPARE_MAX {
@@ -344,7 +374,7 @@ impl SimCamera {
     /// (`None` before the first capture: it is due at once). A real-time shell sleeps until then.
     pub fn next_event_s(&self) -> Option<f64> {
         let delivery = self.pending.front().map(|f| f.capture_s + self.config.latency_s);
-        match (self.next_capture_s(), delivery) {
+        match (self.clock.next_s(), delivery) {
             (Some(c), Some(d)) => Some(c.min(d)),
             (c, d) => c.or(d),
         }

@@ -13,6 +13,10 @@
 //! pose and publishes the frames whose latency has passed on `sense/landmarks`: the capture
 //! stamp is the simulator's stamp clock at the tick the image was taken, the header's at the
 //! publish. Parked, it still wakes for each image and each delivery.
+//!
+//! With the rendered camera (`--camera rendered`) it publishes the camera's frames on
+//! `sense/image` instead, drawn from the true pose at each capture ([`Renderer`]); a tag
+//! detector (`omni tags`) turns them into `sense/landmarks`.
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -20,17 +24,37 @@ use std::time::Duration;
 use anyhow::Result;
 use omni_mecanum::StatusPacer;
 use omni_protocol::{
-    BridgeStatus, Header, LandmarkDetections, LandmarkMapState, PoseEstimate, Topic, WheelState,
+    BridgeStatus, Header, IMAGE_ENCODING, LandmarkDetections, LandmarkMapState, Pose2,
+    PoseEstimate, Topic, WheelState,
 };
-use omni_runtime::{Node, RateLimit};
+use omni_runtime::{Node, RateLimit, RawPublisher};
+use omni_tags::mailbox::Newest;
 
-use crate::SimulatorCore;
+use crate::{FrameClock, Renderer, SimulatorCore};
 
 /// Refused commands are logged at most this often.
 const WARN_EVERY: Duration = Duration::from_secs(2);
 
-pub async fn run(node: &Node, core: SimulatorCore, rate_hz: f64, idle_rate_hz: f64) -> Result<()> {
+pub async fn run(
+    node: &Node,
+    core: SimulatorCore,
+    rate_hz: f64,
+    idle_rate_hz: f64,
+    rendered: Option<(Renderer, FrameClock)>,
+) -> Result<()> {
     let clock = *node.clock();
+    // The rendered camera draws on a thread of its own (a frame takes milliseconds), handed
+    // the newest capture: a slow frame delays no tick of the plant and never queues.
+    let (mut frame_clock, captures, _painter) = match rendered {
+        Some((renderer, frame_clock)) => {
+            let key = node.robot().key(Topic::SenseImage).to_string();
+            let frames = node.raw_publisher(&key, IMAGE_ENCODING.into()).await?;
+            let captures: Arc<Newest<(Pose2, u64)>> = Arc::default();
+            let painter = Painter::start(renderer, frames, captures.clone(), clock)?;
+            (Some(frame_clock), Some(captures), Some(painter))
+        }
+        None => (None, None, None),
+    };
     let detections = match core.camera() {
         Some(_) => Some(node.publisher::<LandmarkDetections>().await?),
         None => None,
@@ -106,6 +130,15 @@ pub async fn run(node: &Node, core: SimulatorCore, rate_hz: f64, idle_rate_hz: f
             let next_image_s = core.camera().and_then(|c| c.next_event_s());
             (step, status, parked, next_image_s)
         };
+        if let (Some(frame_clock), Some(captures)) = (frame_clock.as_mut(), &captures)
+            && frame_clock.tick(now_s)
+        {
+            captures.put((step.truth.pose, stamp_ns));
+        }
+        let next_image_s = match frame_clock.and_then(|c| c.next_s()) {
+            Some(render_s) => Some(next_image_s.map_or(render_s, |s| s.min(render_s))),
+            None => next_image_s,
+        };
         wheels.put_stamped(step.wheels, stamp_ns).await?;
         truth.put_stamped(step.truth, stamp_ns).await?;
         if let Some(status) = status {
@@ -133,6 +166,47 @@ pub async fn run(node: &Node, core: SimulatorCore, rate_hz: f64, idle_rate_hz: f
             wait = wait.min(Duration::from_secs_f64((at_s - clock.now_s()).max(0.0)));
         }
         next = tokio::time::Instant::now() + wait;
+    }
+}
+
+/// The rendered camera's thread: renders each capture handed to it and publishes the frame.
+struct Painter {
+    captures: Arc<Newest<(Pose2, u64)>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Painter {
+    fn start(
+        mut renderer: Renderer,
+        frames: RawPublisher,
+        captures: Arc<Newest<(Pose2, u64)>>,
+        clock: omni_runtime::Clock,
+    ) -> Result<Self> {
+        let taken = captures.clone();
+        let thread = std::thread::Builder::new().name("render".into()).spawn(move || {
+            let failed = RateLimit::new(WARN_EVERY);
+            while !taken.is_closed() {
+                let Some((truth, capture_stamp_ns)) = taken.take(Duration::from_millis(200)) else {
+                    continue;
+                };
+                let frame = renderer.frame(truth, capture_stamp_ns, clock.stamp_ns());
+                if let Err(e) = frames.put_now(frame.encode())
+                    && let Some(suppressed) = failed.check()
+                {
+                    tracing::warn!(suppressed, "a rendered frame was not sent: {e}");
+                }
+            }
+        })?;
+        Ok(Self { captures, thread: Some(thread) })
+    }
+}
+
+impl Drop for Painter {
+    fn drop(&mut self) {
+        self.captures.close();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
     }
 }
 

@@ -28,6 +28,37 @@ pub struct Args {
 
 /// The line echo prints for one sample.
 pub fn format_sample(sample: &RawSample, json: bool) -> String {
+    // A camera frame: its header, not hundreds of kilobytes of pixels.
+    if sample.encoding == omni_protocol::IMAGE_ENCODING {
+        return match (omni_protocol::ImageFrame::decode(&sample.payload), json) {
+            (Ok(f), false) => format!(
+                "{}  Image  seq={} stamp_ns={} capture_stamp_ns={} {} x {} px {} ({} bytes of pixels)",
+                sample.key,
+                f.header.seq,
+                f.header.stamp_ns,
+                f.capture_stamp_ns,
+                f.width_px,
+                f.height_px,
+                f.format.name(),
+                f.pixels.len()
+            ),
+            (Ok(f), true) => serde_json::json!({
+                "key": sample.key,
+                "received_ns": sample.received_ns,
+                "type": "omni.Image",
+                "header": { "seq": f.header.seq, "stamp_ns": f.header.stamp_ns },
+                "capture_stamp_ns": f.capture_stamp_ns,
+                "width_px": f.width_px,
+                "height_px": f.height_px,
+                "format": f.format.name(),
+            })
+            .to_string(),
+            (Err(e), true) => live::json_undecodable(sample, &e.to_string()),
+            (Err(e), false) => {
+                format!("{}  undecodable ({e}); {} bytes", sample.key, sample.payload.len())
+            }
+        };
+    }
     match (sample.decode(), json) {
         (Ok(msg), true) => live::json_line(&sample.key, sample.received_ns, &msg),
         (Ok(msg), false) => {
@@ -92,6 +123,30 @@ mod tests {
     use omni_protocol::{Header, Pose2, PoseEstimate, Twist2};
 
     use super::*;
+
+    #[test]
+    fn a_frame_prints_its_header_not_its_pixels() {
+        let frame = omni_protocol::ImageFrame {
+            header: omni_protocol::Header::new(4, 20),
+            capture_stamp_ns: 10,
+            width_px: 8,
+            height_px: 2,
+            format: omni_protocol::PixelFormat::Gray8,
+            pixels: vec![7; 16],
+        };
+        let s = sample(omni_protocol::IMAGE_ENCODING, frame.encode());
+        let line = format_sample(&s, false);
+        assert!(
+            line.ends_with(
+                "Image  seq=4 stamp_ns=20 capture_stamp_ns=10 8 x 2 px gray8 (16 bytes of pixels)"
+            ),
+            "{line}"
+        );
+        let v: serde_json::Value = serde_json::from_str(&format_sample(&s, true)).unwrap();
+        assert_eq!((v["type"].as_str(), v["width_px"].as_u64()), (Some("omni.Image"), Some(8)));
+        let bad = sample(omni_protocol::IMAGE_ENCODING, vec![1, 2, 3]);
+        assert!(format_sample(&bad, false).contains("3 bytes is shorter than the 40-byte header"));
+    }
 
     fn sample(encoding: &str, payload: Vec<u8>) -> RawSample {
         RawSample {

@@ -3,6 +3,7 @@
 
 pub mod megapi_emulator;
 pub mod motor_bridge;
+pub mod tags;
 
 use std::path::PathBuf;
 
@@ -165,8 +166,22 @@ pub struct SimulatorArgs {
     /// The plant's noise seed (the camera's too) [default: the plant file's `seed`].
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
+    /// With --map: `detections` models a tag detector and publishes sense/landmarks;
+    /// `rendered` draws the camera's frames pixel for pixel and publishes them on
+    /// sense/image, for `omni tags` to detect.
+    #[arg(long, value_enum, default_value_t = CameraKind::Detections, requires = "map")]
+    pub camera: CameraKind,
     #[command(flatten)]
     pub common: CommonArgs,
+}
+
+/// What the simulated camera gives (`omni simulator --camera`, `omni demo --camera`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CameraKind {
+    /// A model of a detector's output: sense/landmarks.
+    Detections,
+    /// The frames: sense/image.
+    Rendered,
 }
 
 pub fn run_simulator(args: SimulatorArgs) -> Result<()> {
@@ -181,7 +196,24 @@ pub fn run_simulator(args: SimulatorArgs) -> Result<()> {
         return Err(BadInput(format!("--rate-hz {}: must be 1..=1000", args.rate_hz)).into());
     }
     let mut core = omni_simulator::SimulatorCore::new(&robot, &plant, initial);
-    if let Some(path) = &args.map {
+    let mut rendered = None;
+    if let Some(path) = &args.map
+        && args.camera == CameraKind::Rendered
+    {
+        let map: omni_landmarks::LandmarkMap = omni_mecanum::config::load(path)?;
+        let (renderer, clock) = omni_simulator::Renderer::for_robot(&robot, &plant, &map);
+        let c = renderer.camera();
+        info!(
+            "rendered camera: {} landmarks of {}, {} x {} px (fx {:.1} px), {} Hz on sense/image",
+            map.len(),
+            path.display(),
+            c.width_px,
+            c.height_px,
+            c.fx_px,
+            plant.camera.unwrap_or_default().rate_hz
+        );
+        rendered = Some((renderer, clock));
+    } else if let Some(path) = &args.map {
         let map: omni_landmarks::LandmarkMap = omni_mecanum::config::load(path)?;
         let camera = omni_simulator::SimCamera::for_robot(&robot, &plant, &map);
         let c = camera.config();
@@ -203,7 +235,9 @@ pub fn run_simulator(args: SimulatorArgs) -> Result<()> {
     }
     let (rate_hz, idle_rate_hz) = (args.rate_hz, args.idle_rate_hz);
     serve("simulator", &args.common, |node| async move {
-        omni_simulator::shell::run(&node, core, rate_hz, idle_rate_hz).await.map(|()| node)
+        omni_simulator::shell::run(&node, core, rate_hz, idle_rate_hz, rendered)
+            .await
+            .map(|()| node)
     })
 }
 

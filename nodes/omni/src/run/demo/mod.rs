@@ -22,6 +22,7 @@ use omni_runtime::{CommonArgs, Node, ZenohArgs};
 use tokio::sync::mpsc;
 
 use crate::configs;
+use crate::node::CameraKind;
 use crate::plot::{self, CameraView, TrajectoryPlot};
 use crate::run::launch::{self, LaunchFile, Outcome as LaunchOutcome};
 use crate::run::{StackFiles, proc_stats, simulate};
@@ -71,6 +72,11 @@ pub struct Args {
     /// Give up after this long, seconds.
     #[arg(long, default_value_t = 600.0)]
     pub timeout_s: f64,
+    /// With --map: `detections`, the simulator models a tag detector; `rendered`, it renders
+    /// the camera's frames on sense/image and `omni tags` detects the tags in them (the
+    /// pixel chain the robot runs).
+    #[arg(long, value_enum, default_value_t = CameraKind::Detections, requires = "map")]
+    pub camera: CameraKind,
 }
 
 fn parse_robot(s: &str) -> Result<omni_protocol::RobotName, String> {
@@ -116,6 +122,24 @@ pub fn run(args: Args) -> Result<()> {
         let walls = simulate::localization(&args.files, Default::default())?.walls().cloned();
         map = walls.map(|w| (w, plot::layers::camera_view(&robot, &plant)));
         file.set_arg("simulator", "--map", &path(p))?;
+        if args.camera == CameraKind::Rendered {
+            file.set_arg("simulator", "--camera", "rendered")?;
+            let mut tags = vec!["tags".to_owned(), "--map".to_owned(), path(p)];
+            if let Some(r) = &args.robot_config {
+                tags.extend(["--robot-config".to_owned(), path(r)]);
+            }
+            let at = file.processes.iter().position(|p| p.name == "simulator").map_or(1, |i| i + 1);
+            file.processes.insert(
+                at,
+                launch::ProcessSpec {
+                    name: "tags".into(),
+                    args: tags,
+                    delay_s: 0.0,
+                    required: true,
+                    until_exit: false,
+                },
+            );
+        }
         if args.files.slam {
             file.set_flag("estimator", "--slam")?;
         } else {

@@ -77,8 +77,16 @@ fn yes() -> bool {
     true
 }
 
-/// The subcommands that are nodes: they declare `alive/<subcommand>`.
-const NODES: [&str; 5] = ["planner", "controller", "estimator", "simulator", "motor-bridge"];
+/// The subcommands that are nodes, and the liveliness name each declares (`alive/<name>`:
+/// the subcommand's own, but `omni tags`, which is the robot's `detector` in the ACL).
+const NODES: [(&str, &str); 6] = [
+    ("planner", "planner"),
+    ("controller", "controller"),
+    ("estimator", "estimator"),
+    ("simulator", "simulator"),
+    ("motor-bridge", "motor-bridge"),
+    ("tags", "detector"),
+];
 
 impl Validate for LaunchFile {
     fn validate(&self) -> Result<(), Invalid> {
@@ -135,12 +143,12 @@ impl LaunchFile {
         Ok(())
     }
 
-    /// The subcommands of the processes that are nodes (each declares `alive/<subcommand>`).
+    /// The liveliness names of the processes that are nodes (`alive/<name>`).
     pub fn node_names(&self) -> Vec<String> {
         self.processes
             .iter()
-            .filter(|p| NODES.contains(&p.args[0].as_str()))
-            .map(|p| p.args[0].clone())
+            .filter_map(|p| NODES.iter().find(|(sub, _)| *sub == p.args[0]))
+            .map(|(_, alive)| (*alive).to_owned())
             .collect()
     }
 

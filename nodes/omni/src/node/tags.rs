@@ -1,0 +1,502 @@
+//! `omni tags`: the AprilTag detector node. Frames from one source (the `sense/image` key by
+//! default, a directory or glob of image files with `--images`), seen on a thread of their
+//! own (`omni_tags::TagSight`: detect, refine, solve), published on `sense/landmarks` with
+//! each frame's capture time. The newest frame wins: one that arrives while the detector is
+//! busy replaces the one waiting and is counted as dropped. A status line every few seconds
+//! says what came of the frames.
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context as _, Result, bail};
+use omni_protocol::{Header, LandmarkDetections, Topic};
+use omni_runtime::{CommonArgs, Node, RateLimit};
+use omni_tags::draw::Picture;
+use omni_tags::mailbox::Newest;
+use omni_tags::sight::{Frame, frame_of};
+use omni_tags::{DetectorOptions, GrayImage, PinholeCamera, TagFamily, TagSight};
+use tracing::{info, warn};
+
+use crate::{BadInput, configs};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The landmark map (configs/maps/*.toml): each tag's size, and which ids are landmarks
+    /// (others are reported once and not used).
+    #[arg(long, value_name = "FILE")]
+    pub map: PathBuf,
+    /// The robot: its camera's intrinsics, `[camera.intrinsics]` (absent: an ideal 640 x 480
+    /// pinhole spanning `fov_deg`) [default: the built-in configs/robot.toml].
+    #[arg(long, value_name = "FILE")]
+    pub robot_config: Option<PathBuf>,
+    /// Frames from image files instead of `sense/image`: a directory (its .png and .pgm files
+    /// in name order) or a glob (`run1/frame-*.png`), played at --rate-hz; the node exits after
+    /// the last one. Capture times are when each file is read.
+    #[arg(long, value_name = "DIR|GLOB", conflicts_with = "device")]
+    pub images: Option<String>,
+    /// Frames per second from --images.
+    #[arg(long, default_value_t = 10.0)]
+    pub rate_hz: f64,
+    /// A V4L2 camera (/dev/video0). Not in this build: feed its frames on `sense/image`
+    /// instead (docs/DEPLOY.md, "The camera").
+    #[arg(long, value_name = "DEVICE")]
+    pub device: Option<PathBuf>,
+    /// The tag family: tag36h11, tag25h9, tag16h5 or tagStandard41h12.
+    #[arg(long, default_value = "tag36h11")]
+    pub family: TagFamily,
+    /// Quads are searched in the image decimated by this; the corners are refined at full
+    /// resolution afterwards.
+    #[arg(long, default_value_t = 2.0)]
+    pub decimate: f32,
+    /// Worker threads inside the detector.
+    #[arg(long, default_value_t = 1)]
+    pub threads: u8,
+    /// Write every frame looked at to this directory as a PNG with the tags found outlined
+    /// and numbered (green: in the map; red: not), named by its capture stamp: to see what
+    /// the detector saw. On the detector's thread: tens of milliseconds a frame in a release
+    /// build (more frames are then dropped, and counted).
+    #[arg(long, value_name = "DIR")]
+    pub draw: Option<PathBuf>,
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
+/// How often the status line comes.
+const STATUS_EVERY: Duration = Duration::from_secs(5);
+/// Refused frames are warned of at most this often.
+const WARN_EVERY: Duration = Duration::from_secs(2);
+
+/// What came of the frames, for the status line.
+#[derive(Debug, Default)]
+struct Counts {
+    received: AtomicU64,
+    refused: AtomicU64,
+    seen: AtomicU64,
+    published: AtomicU64,
+}
+
+/// Capture-to-publish latencies in 1 ms buckets (the last one: 2 s or more), for the status
+/// lines: the capture stamp is the camera's wall clock, so on one host (the robot's camera
+/// and its detector, or a simulation) this is the latency the estimator sees.
+#[derive(Debug, Clone)]
+struct Latencies {
+    buckets: Vec<u64>,
+    count: u64,
+}
+
+impl Default for Latencies {
+    fn default() -> Self {
+        Self { buckets: vec![0; 2001], count: 0 }
+    }
+}
+
+impl Latencies {
+    fn add(&mut self, latency_s: f64) {
+        let ms = (latency_s.max(0.0) * 1e3) as usize;
+        let last = self.buckets.len() - 1;
+        self.buckets[ms.min(last)] += 1;
+        self.count += 1;
+    }
+
+    /// The `q` quantile, milliseconds (the bucket's upper edge); `None` with no samples.
+    fn quantile_ms(&self, q: f64) -> Option<f64> {
+        let rank = ((self.count as f64 * q).ceil() as u64).max(1);
+        let mut seen = 0;
+        for (ms, n) in self.buckets.iter().enumerate() {
+            seen += n;
+            if seen >= rank && self.count > 0 {
+                return Some(ms as f64 + 1.0);
+            }
+        }
+        None
+    }
+
+    fn summary(&self) -> String {
+        match (self.quantile_ms(0.5), self.quantile_ms(0.99), self.quantile_ms(1.0)) {
+            (Some(p50), Some(p99), Some(max)) => {
+                format!("p50 {p50:.0} ms, p99 {p99:.0} ms, max {max:.0} ms")
+            }
+            _ => "none".into(),
+        }
+    }
+}
+
+/// A frame looked at: what the detector found and how long it took.
+struct Looked {
+    frame_stamp_ns: u64,
+    sighting: omni_tags::Sighting,
+    took: Duration,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    omni_runtime::logging::init();
+    if let Some(device) = &args.device {
+        return Err(BadInput(format!(
+            "--device {}: this build of omni reads no V4L2 device; publish the camera's frames \
+             on sense/image (protocol/WIRE.md; docs/DEPLOY.md shows the RB5's camera) or \
+             replay image files with --images",
+            device.display()
+        ))
+        .into());
+    }
+    let robot = configs::robot(args.robot_config.as_deref())?;
+    let camera = robot.camera.as_ref().map(|c| c.pinhole()).ok_or_else(|| {
+        BadInput("robot.toml has no [camera]: the detector needs its intrinsics".into())
+    })?;
+    let map: omni_landmarks::LandmarkMap = omni_mecanum::config::load(&args.map)?;
+    let options = DetectorOptions {
+        family: omni_tags::detect::TagFamilyName(args.family),
+        decimate: args.decimate,
+        threads: args.threads,
+        ..DetectorOptions::default()
+    };
+    options.validate().map_err(|e| BadInput(format!("detector options: {e}")))?;
+    let images = match &args.images {
+        Some(pattern) => {
+            if !(args.rate_hz.is_finite() && (0.1..=200.0).contains(&args.rate_hz)) {
+                bail!(BadInput(format!("--rate-hz {}: must be 0.1 to 200", args.rate_hz)));
+            }
+            let files = image_files(pattern)?;
+            info!("{} image files from {pattern} at {} Hz", files.len(), args.rate_hz);
+            Some(files)
+        }
+        None => None,
+    };
+    info!(
+        "{} tags of {}, {}, {} x {} px camera (fx {:.1} px), decimate {}",
+        map.len(),
+        args.map.display(),
+        args.family,
+        camera.width_px,
+        camera.height_px,
+        camera.fx_px,
+        args.decimate
+    );
+    if let Some(dir) = &args.draw {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| BadInput(format!("--draw {}: {e}", dir.display())))?;
+    }
+    let (rate_hz, draw) = (args.rate_hz, args.draw.clone());
+    omni_runtime::block_on(async move {
+        let node = Node::start("detector", &args.common).await?;
+        let result = shell(&node, options, camera, map, images, rate_hz, draw).await;
+        node.close("done").await;
+        result
+    })?
+}
+
+async fn shell(
+    node: &Node,
+    options: DetectorOptions,
+    camera: PinholeCamera,
+    map: omni_landmarks::LandmarkMap,
+    images: Option<Vec<PathBuf>>,
+    rate_hz: f64,
+    draw: Option<PathBuf>,
+) -> Result<()> {
+    let frames: Arc<Newest<Frame>> = Arc::default();
+    let counts: Arc<Counts> = Arc::default();
+    let (looked_tx, mut looked) = tokio::sync::mpsc::channel::<Looked>(4);
+    // The detector's thread: the C detector is used from the thread that made it.
+    let (ready_tx, ready) = std::sync::mpsc::channel();
+    let detector = {
+        let frames = frames.clone();
+        std::thread::Builder::new().name("detect".into()).spawn(move || {
+            let mut sight = match TagSight::new(options, camera, map) {
+                Ok(sight) => {
+                    let _ = ready_tx.send(Ok(()));
+                    sight
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e));
+                    return;
+                }
+            };
+            while !frames.is_closed() {
+                let Some(frame) = frames.take(Duration::from_millis(200)) else { continue };
+                let start = Instant::now();
+                let sighting = sight.look(&frame.image);
+                if let Some(dir) = &draw {
+                    let path = dir.join(format!("frame-{:020}.png", frame.capture_stamp_ns));
+                    let picture = Picture::annotate(&frame.image, &sighting.outlines);
+                    if let Err(e) = picture.write_png(&path) {
+                        warn!("--draw: {e}");
+                    }
+                }
+                let looked = Looked {
+                    frame_stamp_ns: frame.capture_stamp_ns,
+                    sighting,
+                    took: start.elapsed(),
+                };
+                if looked_tx.blocking_send(looked).is_err() {
+                    return;
+                }
+            }
+        })?
+    };
+    ready.recv().context("the detector's thread")?.context("the tag detector")?;
+    let key = node.robot().key(Topic::SenseImage).to_string();
+    let _subscription = match &images {
+        Some(_) => None,
+        None => {
+            let (frames, counts) = (frames.clone(), counts.clone());
+            let refused = RateLimit::new(WARN_EVERY);
+            info!("looking at frames on {key}");
+            Some(
+                node.subscribe_raw(&key, move |sample| {
+                    counts.received.fetch_add(1, Ordering::Relaxed);
+                    match frame_of(&sample.encoding().to_string(), &sample.payload(), &camera) {
+                        Ok(frame) => {
+                            frames.put(frame);
+                        }
+                        Err(e) => {
+                            let n = counts.refused.fetch_add(1, Ordering::Relaxed) + 1;
+                            if let Some(suppressed) = refused.check() {
+                                warn!(refused = n, suppressed, "frame refused: {e}");
+                            }
+                        }
+                    }
+                })
+                .await?,
+            )
+        }
+    };
+    let player = images.map(|files| {
+        let (frames, counts, clock) = (frames.clone(), counts.clone(), *node.clock());
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz));
+            for path in files {
+                tick.tick().await;
+                counts.received.fetch_add(1, Ordering::Relaxed);
+                let capture_stamp_ns = clock.stamp_ns();
+                match GrayImage::read(&path) {
+                    Ok(image)
+                        if (image.width(), image.height())
+                            == (camera.width_px, camera.height_px) =>
+                    {
+                        frames.put(Frame { image, capture_stamp_ns });
+                    }
+                    Ok(image) => {
+                        counts.refused.fetch_add(1, Ordering::Relaxed);
+                        warn!(
+                            "{}: {} x {} px, but the camera is {} x {} px: skipped",
+                            path.display(),
+                            image.width(),
+                            image.height(),
+                            camera.width_px,
+                            camera.height_px
+                        );
+                    }
+                    Err(e) => {
+                        counts.refused.fetch_add(1, Ordering::Relaxed);
+                        warn!("{e}: skipped");
+                    }
+                }
+            }
+        })
+    });
+    let publisher = node.publisher::<LandmarkDetections>().await?;
+    let mut reported = Reported::default();
+    let mut status = tokio::time::interval(STATUS_EVERY);
+    status.tick().await;
+    let shutdown = omni_runtime::shutdown_signal();
+    tokio::pin!(shutdown);
+    // Playing files: done after the last one. From the key: never.
+    let played = async {
+        match player {
+            Some(handle) => handle.await,
+            None => std::future::pending().await,
+        }
+    };
+    tokio::pin!(played);
+    let outcome: Result<()> = loop {
+        tokio::select! {
+            _ = &mut shutdown => break Ok(()),
+            done = &mut played => {
+                if let Err(e) = done {
+                    break Err(anyhow::anyhow!("the image player failed: {e}"));
+                }
+                // The last file's frame may still be waiting or being looked at.
+                while counts.seen.load(Ordering::Relaxed) + frames.dropped()
+                    + counts.refused.load(Ordering::Relaxed)
+                    < counts.received.load(Ordering::Relaxed)
+                {
+                    match tokio::time::timeout(Duration::from_secs(5), looked.recv()).await {
+                        Ok(Some(l)) => publish(&publisher, l, &counts, &mut reported).await?,
+                        _ => break,
+                    }
+                }
+                info!("the last image file is done");
+                break Ok(());
+            }
+            l = looked.recv() => match l {
+                Some(l) => publish(&publisher, l, &counts, &mut reported).await?,
+                None => break Err(anyhow::anyhow!("the detector's thread stopped")),
+            },
+            _ = status.tick() => {
+                info!(
+                    frames = counts.received.load(Ordering::Relaxed),
+                    seen = counts.seen.load(Ordering::Relaxed),
+                    dropped = frames.dropped(),
+                    refused = counts.refused.load(Ordering::Relaxed),
+                    published = counts.published.load(Ordering::Relaxed),
+                    slowest_detect_ms = reported.slowest.as_secs_f64() * 1e3,
+                    "status; capture to publish {}",
+                    reported.period.summary()
+                );
+                reported.slowest = Duration::ZERO;
+                reported.period = Latencies::default();
+            }
+        }
+    };
+    // The detector's thread ends at its next frame or wait: nothing takes its results now.
+    drop(looked);
+    frames.close();
+    let _ = detector.join();
+    info!(
+        frames = counts.received.load(Ordering::Relaxed),
+        seen = counts.seen.load(Ordering::Relaxed),
+        dropped = frames.dropped(),
+        refused = counts.refused.load(Ordering::Relaxed),
+        "stopping; capture to publish over the run: {}",
+        reported.run.summary()
+    );
+    outcome
+}
+
+/// What the status lines report of the frames published.
+#[derive(Debug, Default)]
+struct Reported {
+    unknown_told: BTreeSet<u32>,
+    slowest: Duration,
+    period: Latencies,
+    run: Latencies,
+}
+
+async fn publish(
+    publisher: &omni_runtime::Publisher<LandmarkDetections>,
+    looked: Looked,
+    counts: &Counts,
+    reported: &mut Reported,
+) -> Result<()> {
+    let Reported { unknown_told, slowest, .. } = reported;
+    counts.seen.fetch_add(1, Ordering::Relaxed);
+    *slowest = (*slowest).max(looked.took);
+    for id in &looked.sighting.unknown {
+        if unknown_told.insert(*id) {
+            warn!(id, "tag {id} is not in the map: not used (said once)");
+        }
+    }
+    for (id, e) in &looked.sighting.unsolved {
+        warn!(id, "tag {id}: no pose: {e}");
+    }
+    let msg = LandmarkDetections {
+        header: Header::default(),
+        capture_stamp_ns: looked.frame_stamp_ns,
+        detections: looked.sighting.detections,
+    };
+    publisher.put(msg).await?;
+    counts.published.fetch_add(1, Ordering::Relaxed);
+    let latency_s = (omni_runtime::clock::wall_ns() as f64 - looked.frame_stamp_ns as f64) * 1e-9;
+    reported.period.add(latency_s);
+    reported.run.add(latency_s);
+    Ok(())
+}
+
+/// The files `pattern` names: a directory's .png and .pgm files, or the files a glob with `*`
+/// (and `?`) in its last part matches; in name order.
+fn image_files(pattern: &str) -> Result<Vec<PathBuf>> {
+    let path = Path::new(pattern);
+    let (dir, glob) = if path.is_dir() {
+        (path.to_path_buf(), None)
+    } else {
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        (dir.to_path_buf(), Some(name.to_owned()))
+    };
+    let entries = std::fs::read_dir(&dir)
+        .map_err(|e| BadInput(format!("--images {pattern}: {}: {e}", dir.display())))?;
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+            match &glob {
+                Some(g) => wildcard(g, name),
+                None => {
+                    let ext = p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+                    matches!(ext.as_deref(), Some("png" | "pgm"))
+                }
+            }
+        })
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        bail!(BadInput(format!("--images {pattern}: no image files there")));
+    }
+    Ok(files)
+}
+
+/// `*` any run of characters, `?` any one; the rest literal.
+fn wildcard(pattern: &str, name: &str) -> bool {
+    let (p, n): (Vec<char>, Vec<char>) = (pattern.chars().collect(), name.chars().collect());
+    // Classic two-pointer match with backtracking to the last star.
+    let (mut i, mut j, mut star, mut mark) = (0, 0, None, 0);
+    while j < n.len() {
+        if i < p.len() && (p[i] == '?' || p[i] == n[j]) {
+            (i, j) = (i + 1, j + 1);
+        } else if i < p.len() && p[i] == '*' {
+            (star, mark, i) = (Some(i), j, i + 1);
+        } else if let Some(s) = star {
+            (i, mark) = (s + 1, mark + 1);
+            j = mark;
+        } else {
+            return false;
+        }
+    }
+    p[i..].iter().all(|&c| c == '*')
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn latency_quantiles_come_from_the_buckets() {
+        let mut l = Latencies::default();
+        assert_eq!(l.summary(), "none");
+        for ms in 1..=100 {
+            l.add(f64::from(ms) / 1e3 - 0.0005);
+        }
+        assert_eq!(l.quantile_ms(0.5), Some(50.0));
+        assert_eq!(l.quantile_ms(0.99), Some(99.0));
+        l.add(10.0);
+        assert_eq!(l.quantile_ms(1.0), Some(2001.0));
+        assert_eq!(l.summary(), "p50 51 ms, p99 100 ms, max 2001 ms");
+    }
+
+    #[test]
+    fn wildcards_match_as_a_shell_does() {
+        assert!(wildcard("frame-*.png", "frame-0001.png"));
+        assert!(wildcard("*.pgm", "a.pgm"));
+        assert!(wildcard("f?.png", "f1.png"));
+        assert!(!wildcard("f?.png", "f12.png"));
+        assert!(!wildcard("frame-*.png", "frame-0001.pgm"));
+        assert!(wildcard("*", "anything"));
+        assert!(wildcard("a*b*c", "axxbyyc"));
+        assert!(!wildcard("a*b*c", "axxbyy"));
+    }
+
+    #[test]
+    fn no_images_is_a_clear_error() {
+        let dir = std::env::temp_dir().join(format!("omni-tags-none-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let e = image_files(dir.to_str().unwrap()).unwrap_err().to_string();
+        assert!(e.contains("no image files there"), "{e}");
+        let e = image_files("/nonexistent/dir/*.png").unwrap_err().to_string();
+        assert!(e.contains("/nonexistent/dir"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
