@@ -49,7 +49,8 @@ if [ "${1:-}" = "--check" ]; then
 fi
 
 start=$(date +%s)
-cargo zigbuild --release -p omni --target "$target.$glibc"
+# With V4L2 (`omni tags --device`): bindgen runs on this host (libclang) against zig's headers.
+cargo zigbuild --release -p omni --features v4l2 --target "$target.$glibc"
 build_s=$(($(date +%s) - start))
 
 # The machine it is for: an x86 binary here would be a wrong build, not a robot's binary.

@@ -6,12 +6,13 @@
 
 use std::time::{Duration, Instant};
 
-use omni_landmarks::{CameraMount, LandmarkMap};
+use omni_landmarks::LandmarkMap;
 use omni_protocol::{
     Header, IMAGE_ENCODING, ImageFrame, LandmarkDetections, PixelFormat, Pose2, Topic,
 };
 use omni_runtime::{Node, Subscriber};
-use omni_tags::{PinholeCamera, RenderOptions, render};
+use omni_simulator::Renderer;
+use omni_tags::PinholeCamera;
 use omni_tests::{Stack, free_port, run, unique_robot, until, workspace};
 
 const MAP: &str = "configs/maps/closed-loop.toml";
@@ -21,29 +22,16 @@ fn map() -> LandmarkMap {
 }
 
 /// What robot.toml's camera sees from `robot` (robot.toml has no intrinsics: the ideal
-/// 640 x 480 pinhole of its 70 deg), as `sense/image` bytes, and the ids of the tags drawn.
+/// 640 x 480 pinhole of its 70 deg), as `sense/image` bytes, and the ids of the tags drawn:
+/// the simulator's renderer, its noise seeded by `seq`.
 fn rendered_frame(robot: Pose2, seq: u64) -> (Vec<u8>, Vec<u32>) {
     let robot_toml: omni_mecanum::RobotConfig =
         omni_mecanum::config::load(&workspace().join("configs/robot.toml")).unwrap();
-    let c = robot_toml.camera.expect("robot.toml has a camera");
-    let camera: PinholeCamera = c.pinhole();
-    let mut rng = omni_mecanum::Rng::new(seq);
-    let frame =
-        render(&camera, CameraMount::from(&c), robot, &map(), &RenderOptions::DEFAULT, &mut || {
-            rng.normal()
-        });
-    let mut ids: Vec<u32> = frame.tags.iter().map(|t| t.id).collect();
+    let plant = omni_simulator::PlantConfig { seed: seq, ..Default::default() };
+    let (mut renderer, _) = Renderer::for_robot(&robot_toml, &plant, &map());
+    let (frame, mut ids) = renderer.frame(robot, 1_000 + seq, || 0);
     ids.sort();
-    let bytes = ImageFrame {
-        header: Header::new(seq, 0),
-        capture_stamp_ns: 1_000 + seq,
-        width_px: camera.width_px,
-        height_px: camera.height_px,
-        format: PixelFormat::Gray8,
-        pixels: frame.image.into_pixels(),
-    }
-    .encode();
-    (bytes, ids)
+    (frame.encode(), ids)
 }
 
 async fn next_detections(
@@ -172,7 +160,10 @@ fn image_files_are_replayed_and_the_node_exits_after_the_last() {
         .await
         .unwrap();
         assert_eq!(code, Some(0), "omni tags --images failed:\n{err}");
-        assert!(err.contains("frame-9.png: 64 x 48 px, but the camera is 640 x 480 px"), "{err}");
+        assert!(
+            err.contains("frame-9.png: a 64 x 48 px frame, but the camera (robot.toml [camera]) is 640 x 480 px: skipped"),
+            "{err}"
+        );
         let mut frames = Vec::new();
         while let Ok(Some(r)) =
             tokio::time::timeout(Duration::from_millis(500), detections.recv()).await
@@ -281,4 +272,165 @@ fn the_deploy_guides_python_publisher_packs_the_documented_bytes() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let hex: String = frame.encode().iter().map(|b| format!("{b:02x}")).collect();
     assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), hex);
+}
+
+#[test]
+fn a_device_that_is_not_a_camera_is_refused_naming_it() {
+    // The real V4L2 path (the `v4l` crate's ioctls) on files that are no camera: a clear error
+    // and exit code 2 before the node joins Zenoh.
+    let cases = [
+        ("/dev/null", "--device /dev/null: not a V4L2 device (Inappropriate ioctl for device"),
+        ("/nonexistent/video9", "--device /nonexistent/video9: cannot open it: No such file"),
+    ];
+    for (device, said) in cases {
+        let (code, _out, err) =
+            run(&["tags", "--map", MAP, "--device", device], Duration::from_secs(30));
+        assert_eq!(code, Some(2), "{device}: {err}");
+        assert!(err.contains(said), "{device}: {err}");
+    }
+    let (code, _out, err) = run(
+        &["tags", "--map", MAP, "--device", "/dev/null", "--pixel-format", "rgb"],
+        Duration::from_secs(30),
+    );
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("rgb: not a pixel format (gray8 or yuyv)"), "{err}");
+}
+
+/// A real camera: `OMNI_TEST_V4L2_DEVICE=/dev/video0 cargo test -p omni-tests --test tags --
+/// --ignored a_v4l2_camera` (`OMNI_TEST_V4L2_SIZE=WxH`, default 640x480, a size it offers).
+/// No machine the suite runs on has one (a container has no /dev/video and loads no modules
+/// such as v4l2loopback), so it is ignored, and says so in the test list.
+#[test]
+#[ignore = "needs a V4L2 camera: OMNI_TEST_V4L2_DEVICE=/dev/video0 ... -- --ignored"]
+fn a_v4l2_camera_streams_frames_to_sense_landmarks() {
+    let device = std::env::var("OMNI_TEST_V4L2_DEVICE").expect("OMNI_TEST_V4L2_DEVICE names it");
+    let size = std::env::var("OMNI_TEST_V4L2_SIZE").unwrap_or_else(|_| "640x480".into());
+    let (w, h) = size.split_once('x').expect("OMNI_TEST_V4L2_SIZE is WxH");
+    let (w, h): (u32, u32) = (w.parse().unwrap(), h.parse().unwrap());
+    let robot_toml = workspace()
+        .join("target")
+        .join("omni-tests")
+        .join(format!("{}.toml", unique_robot("tags-v4l2")));
+    let base = std::fs::read_to_string(workspace().join("configs/robot.toml")).unwrap();
+    let camera = PinholeCamera::ideal(w, h, 70f64.to_radians());
+    std::fs::write(
+        &robot_toml,
+        format!(
+            "{base}\n[camera.intrinsics]\nwidth_px = {w}\nheight_px = {h}\nfx_px = {}\nfy_px = {}\n\
+             cx_px = {}\ncy_px = {}\n",
+            camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px
+        ),
+    )
+    .unwrap();
+    omni_runtime::block_on(async {
+        let mut stack = Stack::new("tags-v4l2");
+        let node = Node::start("test", &stack.client_args()).await.unwrap();
+        let mut detections = node.subscriber::<LandmarkDetections>().await.unwrap();
+        let robot = robot_toml.to_str().unwrap();
+        stack.node("tags", &["--map", MAP, "--robot-config", robot, "--device", &device]);
+        let mut stamps = Vec::new();
+        while stamps.len() < 10 {
+            let d = next_detections(&mut detections, "frames from the camera").await;
+            stamps.push(d.capture_stamp_ns);
+        }
+        let now = omni_runtime::clock::wall_ns();
+        assert!(stamps.windows(2).all(|w| w[0] < w[1]), "capture times increase: {stamps:?}");
+        let age_s = (now as f64 - stamps[9] as f64) * 1e-9;
+        assert!((0.0..1.0).contains(&age_s), "the last frame's capture was {age_s:.3} s ago");
+        println!("TAGS v4l2: 10 frames from {device}, the last captured {age_s:.3} s ago");
+        node.close("done").await;
+    })
+    .unwrap();
+    std::fs::remove_file(&robot_toml).ok();
+}
+
+/// The next `sense/landmarks` that saw a tag in a frame captured after `after_ns`.
+async fn detections_after(
+    sub: &mut Subscriber<LandmarkDetections>,
+    after_ns: u64,
+    what: &str,
+) -> Duration {
+    let start = Instant::now();
+    loop {
+        let d = next_detections(sub, what).await;
+        if d.capture_stamp_ns > after_ns && !d.detections.is_empty() {
+            return start.elapsed();
+        }
+    }
+}
+
+#[test]
+fn the_detector_sees_again_after_a_router_restart_and_a_killed_camera() {
+    // The simulator's rendered camera is the camera process; the robot sits at the start,
+    // where tags 2, 3 and 7 are in view.
+    omni_runtime::block_on(async {
+        let mut stack = Stack::new("tags-faults");
+        stack.node("simulator", &["--map", MAP, "--camera", "rendered"]);
+        stack.node("tags", &["--map", MAP]);
+        let node = Node::start("test", &stack.client_args()).await.unwrap();
+        let mut detections = node.subscriber::<LandmarkDetections>().await.unwrap();
+        detections_after(&mut detections, 0, "the first frames").await;
+        let tags_pid = stack.proc("tags").unwrap().pid();
+
+        stack.kill_router();
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        stack.start_router();
+        let back = omni_runtime::clock::wall_ns();
+        let router_s = detections_after(&mut detections, back, "after the router restart").await;
+
+        stack.kill9("simulator");
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        let p = stack.proc("tags").unwrap();
+        assert!(p.is_running(), "omni tags died with its camera:\n{}", p.log());
+        stack.respawn("simulator");
+        let back = omni_runtime::clock::wall_ns();
+        let camera_s = detections_after(&mut detections, back, "after the camera respawned").await;
+
+        let p = stack.proc("tags").unwrap();
+        assert!(p.is_running() && p.pid() == tags_pid, "one omni tags throughout:\n{}", p.log());
+        println!(
+            "TAGS faults: tags seen again {:.2} s after the router came back, {:.2} s after the \
+             camera process was respawned",
+            router_s.as_secs_f64(),
+            camera_s.as_secs_f64()
+        );
+        node.close("done").await;
+    })
+    .unwrap();
+}
+
+#[test]
+fn the_detector_alone_closes_the_loop_on_the_virtual_clock() {
+    // `omni simulate --camera rendered`: every image rendered from the truth and looked at by
+    // the real detector, in one process, the closed-loop course on the realistic plant.
+    let args = [
+        "simulate",
+        "--course",
+        "configs/courses/closed-loop.toml",
+        "--plant",
+        "configs/plants/realistic.toml",
+        "--map",
+        MAP,
+        "--camera",
+        "rendered",
+    ];
+    let (code, out, err) = run(&[&args[..], &["--json"]].concat(), Duration::from_secs(180));
+    assert_eq!(code, Some(0), "omni simulate --camera rendered failed:\n{err}");
+    let v: serde_json::Value = serde_json::from_str(out.trim()).expect("one JSON object");
+    let seen = &v["rendered_camera"];
+    let (images, found) = (seen["images"].as_u64().unwrap(), seen["tags_found"].as_u64().unwrap());
+    assert!(images > 200 && found > 200, "{v}");
+    assert!(v["detections_used"].as_u64().unwrap() > 200, "{v}");
+    for w in v["waypoints"].as_array().unwrap() {
+        let p = |k: &str| -> Vec<f64> {
+            w[k].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+        };
+        let (goal, truth) = (p("goal"), p("truth"));
+        let cm = (goal[0] - truth[0]).hypot(goal[1] - truth[1]) * 100.0;
+        let deg = omni_mecanum::wrap_angle(goal[2] - truth[2]).abs().to_degrees();
+        println!("TAGS simulate waypoint {goal:?}: the truth {cm:.2} cm, {deg:.2} deg off");
+        assert_eq!(w["reached"], true, "{w}");
+        assert!(cm <= 4.0 && deg <= 3.0, "{cm:.2} cm, {deg:.2} deg: {w}");
+    }
+    println!("TAGS simulate: {images} images, {found} tags found, in {} s", v["wall_time_s"]);
 }

@@ -22,7 +22,9 @@
 //! at the start of each tick (after step 1), and every frame whose latency has passed is fused
 //! by the estimator's EKF at its capture time before the controller sees the pose: the same
 //! order as across processes, where `sense/landmarks` and `state/wheels` reach the estimator
-//! independently.
+//! independently. [`Lockstep::with_rendered_camera`] puts the real detector in the camera's
+//! place: each image is rendered from the true pose and its tags found in the pixels
+//! (`omni-tags`, as `omni tags` does), on the same frame clock and latency.
 
 use omni_controller::{Controller, ControllerParams};
 use omni_estimator::{EkfConfig, Estimator, LandmarkCounts, Measurement, SlamConfig};
@@ -30,7 +32,8 @@ use omni_landmarks::LandmarkMap;
 use omni_mecanum::RobotConfig;
 use omni_planner::{Course, CourseTracker, Planner};
 use omni_protocol::{GoalStatus, Pose2, Twist2};
-use omni_simulator::{PlantConfig, SimCamera, SimulatorCore};
+use omni_simulator::{PlantConfig, Renderer, SimCamera, SimulatorCore};
+use omni_tags::{DetectorError, DetectorOptions, TagSight};
 
 /// How the estimator knows where the robot is.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -125,8 +128,23 @@ pub struct LandmarkResult {
     pub truth: [f64; 2],
 }
 
+/// The rendered camera: the pixels and the detector that looks at them.
+struct Eye {
+    renderer: Renderer,
+    sight: TagSight,
+    /// Images looked at, and tags found in them.
+    images: u64,
+    found: u64,
+}
+
+impl std::fmt::Debug for Eye {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Eye").field("images", &self.images).field("found", &self.found).finish()
+    }
+}
+
 /// The stack, wired.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Lockstep {
     planner: Planner,
     controller: Controller,
@@ -140,6 +158,8 @@ pub struct Lockstep {
     refused: u64,
     /// A frame's detections as the estimator takes them (reused: a tick allocates nothing).
     measurements: Vec<Measurement>,
+    /// With [`Lockstep::with_rendered_camera`].
+    eye: Option<Eye>,
 }
 
 /// Waypoint records reserved up front (more are pushed as needed: once per waypoint, not per
@@ -180,7 +200,31 @@ impl Lockstep {
             tracker,
             refused: 0,
             measurements: Vec::with_capacity(omni_protocol::MAX_DETECTIONS),
+            eye: None,
         }
+    }
+
+    /// The camera's frames rendered from the true pose (robot.toml's intrinsics, the plant
+    /// file's `[camera.render]`) and looked at by the tag detector, instead of the camera's
+    /// model of a detector: the detector tested alone on a virtual clock. A tick that takes an
+    /// image then costs its rendering and detection (milliseconds), not microseconds. Nothing
+    /// changes without landmarks (no camera).
+    pub fn with_rendered_camera(
+        mut self,
+        setup: &Setup,
+        options: DetectorOptions,
+    ) -> Result<Self, DetectorError> {
+        if let Some(walls) = setup.localization.walls() {
+            let (renderer, _) = Renderer::for_robot(&setup.robot, &setup.plant, walls);
+            let sight = TagSight::new(options, *renderer.camera(), walls.clone())?;
+            self.eye = Some(Eye { renderer, sight, images: 0, found: 0 });
+        }
+        Ok(self)
+    }
+
+    /// With the rendered camera: images looked at, and tags found in them.
+    pub fn rendered_images(&self) -> Option<(u64, u64)> {
+        self.eye.as_ref().map(|e| (e.images, e.found))
     }
 
     pub fn planner(&self) -> &Planner {
@@ -207,7 +251,16 @@ impl Lockstep {
         let t = self.tick as f64 * self.dt_s;
         let mut estimate = self.estimator.advance_to(t);
         // The camera looks from the truth at `t`; what is due is fused where it was captured.
-        while let Some(frame) = self.sim.look(t) {
+        while let Some(frame) = match &mut self.eye {
+            None => self.sim.look(t),
+            Some(eye) => self.sim.look_seen(t, |truth, detections| {
+                let image = eye.renderer.image(truth).image;
+                let sighting = eye.sight.look(&image);
+                eye.images += 1;
+                eye.found += sighting.detections.len() as u64;
+                detections.extend(sighting.detections);
+            }),
+        } {
             self.measurements.clear();
             self.measurements.extend(frame.detections.iter().map(Measurement::from));
             estimate = self.estimator.on_landmarks(frame.capture_s, &self.measurements);

@@ -56,6 +56,13 @@ fn default_fov_deg() -> f64 {
     70.0
 }
 
+/// No `[camera]`: one at the robot's centre looking forward, 70 deg across, ideal.
+impl Default for CameraConfig {
+    fn default() -> Self {
+        Self { x_m: 0.0, y_m: 0.0, yaw_deg: 0.0, fov_deg: default_fov_deg(), intrinsics: None }
+    }
+}
+
 impl CameraConfig {
     /// The field of view, radians.
     pub fn fov_rad(&self) -> f64 {

@@ -260,10 +260,8 @@ impl SimCamera {
     /// The camera of `robot.toml`'s `[camera]` (absent: on the centre looking forward, 70 deg)
     /// with the plant file's `[camera]` (absent: [`PlantCamera::default`]) and the plant's seed.
     pub fn for_robot(robot: &RobotConfig, plant: &PlantConfig, map: &LandmarkMap) -> Self {
-        let (mount, fov_rad) =
-            robot.camera.map_or((CameraMount::CENTRE, 70f64.to_radians()), |c| {
-                (CameraMount::from(&c), c.fov_rad())
-            });
+        let c = robot.camera.unwrap_or_default();
+        let (mount, fov_rad) = (CameraMount::from(&c), c.fov_rad());
         Self::new(map, mount, fov_rad, plant.camera.unwrap_or_default(), plant.seed)
     }
 
@@ -304,6 +302,28 @@ impl SimCamera {
         }
         let mut detections = self.spare.pop().unwrap_or_default();
         detections.clear();
+        self.model(truth, &mut detections);
+        self.pending.push_back(Frame { capture_s: t_s, detections });
+        true
+    }
+
+    /// [`SimCamera::capture`], but what the image shows is `see`'s to say (the rendered camera:
+    /// the pixels through the real detector); the frame clock and the latency are the camera's.
+    pub fn capture_seen(&mut self, t_s: f64, see: impl FnOnce(&mut Vec<Detection>)) -> bool {
+        if !self.clock.tick(t_s) {
+            return false;
+        }
+        let mut detections = self.spare.pop().unwrap_or_default();
+        detections.clear();
+        see(&mut detections);
+        detections.truncate(MAX_DETECTIONS);
+        self.pending.push_back(Frame { capture_s: t_s, detections });
+        true
+    }
+
+    /// The model's detections from the true pose `truth`, with their noise, dropouts and
+    /// outliers.
+    fn model(&mut self, truth: Pose2, detections: &mut Vec<Detection>) {
         let Self { landmarks, field, config: c, rng, .. } = self;
         for (i, landmark) in landmarks.iter().enumerate() {
             if detections.len() == MAX_DETECTIONS {
@@ -344,8 +364,6 @@ impl SimCamera {
                 sigma_yaw_rad: sigma[2],
             });
         }
-        self.pending.push_back(Frame { capture_s: t_s, detections });
-        true
     }
 
     /// The oldest frame whose latency has passed at `now_s`, if any (call until `None`).

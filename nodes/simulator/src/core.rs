@@ -5,7 +5,9 @@
 use omni_mecanum::drive::DriveOutput;
 use omni_mecanum::robot::RobotConfig;
 use omni_mecanum::{GateError, Heard, Intake, SafetyGate};
-use omni_protocol::{BridgeStatus, Header, LinkStatus, Pose2, PoseEstimate, Twist2, WheelState};
+use omni_protocol::{
+    BridgeStatus, Detection, Header, LinkStatus, Pose2, PoseEstimate, Twist2, WheelState,
+};
 
 use crate::{Frame, Plant, PlantConfig, SimCamera};
 
@@ -72,6 +74,19 @@ impl SimulatorCore {
         let truth = self.plant.pose();
         let camera = self.camera.as_mut()?;
         camera.capture(now_s, truth);
+        camera.due(now_s)
+    }
+
+    /// [`SimulatorCore::look`], with what an image shows said by `see` from the true pose (the
+    /// rendered camera's pixels through the detector) instead of the camera's model.
+    pub fn look_seen(
+        &mut self,
+        now_s: f64,
+        see: impl FnOnce(Pose2, &mut Vec<Detection>),
+    ) -> Option<Frame> {
+        let truth = self.plant.pose();
+        let camera = self.camera.as_mut()?;
+        camera.capture_seen(now_s, |detections| see(truth, detections));
         camera.due(now_s)
     }
 

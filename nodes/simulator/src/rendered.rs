@@ -7,7 +7,7 @@
 use omni_landmarks::{CameraMount, LandmarkMap};
 use omni_mecanum::RobotConfig;
 use omni_protocol::{Header, ImageFrame, PixelFormat, Pose2};
-use omni_tags::{PinholeCamera, RenderOptions, render};
+use omni_tags::{PinholeCamera, RenderOptions, RenderedFrame, render};
 
 use crate::camera::FrameClock;
 use crate::{PlantConfig, Rng, SimCamera};
@@ -35,10 +35,8 @@ impl Renderer {
         plant: &PlantConfig,
         map: &LandmarkMap,
     ) -> (Self, FrameClock) {
-        let (mount, camera) = robot.camera.map_or(
-            (CameraMount::CENTRE, PinholeCamera::ideal(640, 480, 70f64.to_radians())),
-            |c| (CameraMount::from(&c), c.pinhole()),
-        );
+        let c = robot.camera.unwrap_or_default();
+        let (mount, camera) = (CameraMount::from(&c), c.pinhole());
         let config = plant.camera.unwrap_or_default();
         let renderer = Self {
             camera,
@@ -55,17 +53,24 @@ impl Renderer {
         &self.camera
     }
 
-    /// The frame taken from the true pose `truth` at `capture_stamp_ns`, ready to publish.
+    /// What the camera sees from the true pose `truth`: the image and the tags drawn in it.
+    pub fn image(&mut self, truth: Pose2) -> RenderedFrame {
+        let Self { camera, mount, map, options, rng, .. } = self;
+        render(camera, *mount, truth, map, options, &mut || rng.normal())
+    }
+
+    /// The frame taken from the true pose `truth` at `capture_stamp_ns`, ready to publish
+    /// (its header stamped by `publish_stamp_ns`, read once it is rendered), and the ids of the
+    /// tags drawn wholly inside it.
     pub fn frame(
         &mut self,
         truth: Pose2,
         capture_stamp_ns: u64,
-        publish_stamp_ns: u64,
-    ) -> ImageFrame {
-        let Self { camera, mount, map, options, rng, .. } = self;
-        let rendered = render(camera, *mount, truth, map, options, &mut || rng.normal());
+        publish_stamp_ns: impl FnOnce() -> u64,
+    ) -> (ImageFrame, Vec<u32>) {
+        let rendered = self.image(truth);
         let frame = ImageFrame {
-            header: Header::new(self.seq, publish_stamp_ns),
+            header: Header::new(self.seq, publish_stamp_ns()),
             capture_stamp_ns,
             width_px: self.camera.width_px,
             height_px: self.camera.height_px,
@@ -73,6 +78,6 @@ impl Renderer {
             pixels: rendered.image.into_pixels(),
         };
         self.seq += 1;
-        frame
+        (frame, rendered.tags.iter().map(|t| t.id).collect())
     }
 }

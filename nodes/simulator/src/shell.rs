@@ -189,7 +189,7 @@ impl Painter {
                 let Some((truth, capture_stamp_ns)) = taken.take(Duration::from_millis(200)) else {
                     continue;
                 };
-                let frame = renderer.frame(truth, capture_stamp_ns, clock.stamp_ns());
+                let (frame, _) = renderer.frame(truth, capture_stamp_ns, || clock.stamp_ns());
                 if let Err(e) = frames.put_now(frame.encode())
                     && let Some(suppressed) = failed.check()
                 {

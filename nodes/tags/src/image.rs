@@ -49,6 +49,36 @@ impl GrayImage {
         Ok(Self { width, height, pixels })
     }
 
+    /// The luma of a camera driver's buffer: `height` rows of `bytes_per_line` bytes each (a
+    /// driver may pad its rows), each row `width` pixels of `format` (grey, or YUYV whose every
+    /// other byte is the luma). Refused unless the rows fit in `data`.
+    pub fn from_rows(
+        format: omni_protocol::PixelFormat,
+        width: u32,
+        height: u32,
+        bytes_per_line: usize,
+        data: &[u8],
+    ) -> Result<Self, ImageError> {
+        check_size(width.into(), height.into())?;
+        let (w, h) = (width as usize, height as usize);
+        let row_bytes = w * format.bytes_per_pixel();
+        let stride = bytes_per_line.max(row_bytes);
+        // The last row need not be padded.
+        let expected = stride * (h - 1) + row_bytes;
+        if data.len() < expected {
+            return Err(ImageError::Length { width, height, expected, got: data.len() });
+        }
+        let mut pixels = Vec::with_capacity(w * h);
+        for row in data.chunks(stride).take(h) {
+            let row = &row[..row_bytes];
+            match format {
+                omni_protocol::PixelFormat::Gray8 => pixels.extend_from_slice(row),
+                omni_protocol::PixelFormat::Yuyv => pixels.extend(row.iter().step_by(2)),
+            }
+        }
+        Ok(Self { width, height, pixels })
+    }
+
     pub fn width(&self) -> u32 {
         self.width
     }
@@ -218,6 +248,28 @@ mod tests {
         assert!(matches!(GrayImage::filled(10, 9000, 0), Err(ImageError::Size { .. })));
         let e = GrayImage::from_pixels(4, 4, vec![0; 15]).unwrap_err();
         assert_eq!(e.to_string(), "4 x 4 px needs 16 bytes of pixels, got 15");
+    }
+
+    #[test]
+    fn a_drivers_padded_rows_give_their_luma() {
+        use omni_protocol::PixelFormat::{Gray8, Yuyv};
+        // 3 x 2 grey in rows of 4 bytes; the last row unpadded.
+        let grey = [1, 2, 3, 0xEE, 4, 5, 6];
+        let img = GrayImage::from_rows(Gray8, 3, 2, 4, &grey).unwrap();
+        assert_eq!(img.pixels(), [1, 2, 3, 4, 5, 6]);
+        // 2 x 2 YUYV (Y0 U Y1 V) in rows of 6 bytes.
+        let yuyv = [10, 128, 11, 128, 0xEE, 0xEE, 12, 128, 13, 128];
+        let img = GrayImage::from_rows(Yuyv, 2, 2, 6, &yuyv).unwrap();
+        assert_eq!(img.pixels(), [10, 11, 12, 13]);
+        // A stride below the row's bytes is the row's bytes (a driver that says 0).
+        let img = GrayImage::from_rows(Yuyv, 2, 1, 0, &yuyv[..4]).unwrap();
+        assert_eq!(img.pixels(), [10, 11]);
+        let e = GrayImage::from_rows(Gray8, 3, 2, 4, &grey[..6]).unwrap_err();
+        assert_eq!(e.to_string(), "3 x 2 px needs 7 bytes of pixels, got 6");
+        assert!(matches!(
+            GrayImage::from_rows(Gray8, 0, 2, 4, &grey),
+            Err(ImageError::Size { .. })
+        ));
     }
 
     #[test]

@@ -30,7 +30,7 @@ pub mod sight;
 mod tag36h11;
 
 pub use camera::PinholeCamera;
-pub use detect::{DetectorOptions, TagCorners, TagDetector};
+pub use detect::{DetectorError, DetectorOptions, TagCorners, TagDetector};
 pub use family::{TagBitmap, TagFamily};
 pub use image::GrayImage;
 pub use pose::{PoseFit, TagPose, solve_pose};

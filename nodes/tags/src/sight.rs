@@ -128,11 +128,16 @@ pub enum FrameRefused {
     Pixels(String),
 }
 
-/// A frame to look at and when it was exposed (the publisher's clock).
+/// A frame to look at, when it was exposed and when its camera sent it (the publisher's
+/// clock).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
     pub image: GrayImage,
     pub capture_stamp_ns: u64,
+    /// `omni.Image`'s header stamp: when the camera process put it (the time from the capture
+    /// to this is the camera's: exposure, readout, or the simulator's rendering). A file or a
+    /// device read here: the capture stamp.
+    pub sent_stamp_ns: u64,
 }
 
 /// The grey image of a `sense/image` payload, refused unless it decodes and is the camera's
@@ -144,15 +149,35 @@ pub fn frame_of(
 ) -> Result<Frame, FrameRefused> {
     omni_protocol::ImageFrame::check_encoding(encoding)?;
     let frame = omni_protocol::ImageFrame::decode(payload)?;
-    if (frame.width_px, frame.height_px) != (camera.width_px, camera.height_px) {
-        return Err(FrameRefused::Size {
-            width: frame.width_px,
-            height: frame.height_px,
-            camera_width: camera.width_px,
-            camera_height: camera.height_px,
-        });
-    }
+    camera_sized(frame.width_px, frame.height_px, camera)?;
     let image = GrayImage::from_pixels(frame.width_px, frame.height_px, frame.luma())
         .map_err(|e| FrameRefused::Pixels(e.to_string()))?;
-    Ok(Frame { image, capture_stamp_ns: frame.capture_stamp_ns })
+    Ok(Frame {
+        image,
+        capture_stamp_ns: frame.capture_stamp_ns,
+        sent_stamp_ns: frame.header.stamp_ns,
+    })
+}
+
+/// A frame of an image from a file or a camera driver, refused unless it is the camera's size.
+pub fn frame_from(
+    image: GrayImage,
+    capture_stamp_ns: u64,
+    camera: &PinholeCamera,
+) -> Result<Frame, FrameRefused> {
+    camera_sized(image.width(), image.height(), camera)?;
+    Ok(Frame { image, capture_stamp_ns, sent_stamp_ns: capture_stamp_ns })
+}
+
+/// The intrinsics hold for the size they were calibrated at only.
+fn camera_sized(width: u32, height: u32, camera: &PinholeCamera) -> Result<(), FrameRefused> {
+    if (width, height) == (camera.width_px, camera.height_px) {
+        return Ok(());
+    }
+    Err(FrameRefused::Size {
+        width,
+        height,
+        camera_width: camera.width_px,
+        camera_height: camera.height_px,
+    })
 }

@@ -1,6 +1,7 @@
 //! The node subcommands: each loads its configs, starts its node, and hands over to the node
 //! crate's Zenoh shell.
 
+pub mod camera;
 pub mod megapi_emulator;
 pub mod motor_bridge;
 pub mod tags;

@@ -1,7 +1,7 @@
 //! `omni tags`: the AprilTag detector node. Frames from one source (the `sense/image` key by
-//! default, a directory or glob of image files with `--images`), seen on a thread of their
-//! own (`omni_tags::TagSight`: detect, refine, solve), published on `sense/landmarks` with
-//! each frame's capture time. The newest frame wins: one that arrives while the detector is
+//! default, a directory or glob of image files with `--images`, a V4L2 camera with `--device`:
+//! [`super::camera`]), seen on a thread of their own (`omni_tags::TagSight`: detect, refine,
+//! solve), published on `sense/landmarks` with each frame's capture time. The newest frame wins: one that arrives while the detector is
 //! busy replaces the one waiting and is counted as dropped. A status line every few seconds
 //! says what came of the frames.
 
@@ -12,14 +12,16 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, Result, bail};
-use omni_protocol::{Header, LandmarkDetections, Topic};
+use omni_protocol::{Header, LandmarkDetections, PixelFormat, Topic};
+use omni_runtime::clock::wall_ns;
 use omni_runtime::{CommonArgs, Node, RateLimit};
 use omni_tags::draw::Picture;
 use omni_tags::mailbox::Newest;
-use omni_tags::sight::{Frame, frame_of};
+use omni_tags::sight::{Frame, frame_from, frame_of};
 use omni_tags::{DetectorOptions, GrayImage, PinholeCamera, TagFamily, TagSight};
 use tracing::{info, warn};
 
+use super::camera;
 use crate::{BadInput, configs};
 
 #[derive(Debug, clap::Args)]
@@ -37,13 +39,19 @@ pub struct Args {
     /// the last one. Capture times are when each file is read.
     #[arg(long, value_name = "DIR|GLOB", conflicts_with = "device")]
     pub images: Option<String>,
-    /// Frames per second from --images.
+    /// Frames per second from --images, or asked of --device (the driver takes the nearest
+    /// rate it has; the node logs it).
     #[arg(long, default_value_t = 10.0)]
     pub rate_hz: f64,
-    /// A V4L2 camera (/dev/video0). Not in this build: feed its frames on `sense/image`
-    /// instead (docs/DEPLOY.md, "The camera").
+    /// A V4L2 camera (/dev/video0), read at the size of robot.toml's intrinsics. Needs an omni
+    /// built with the `v4l2` feature (scripts/build-robot.sh's is); otherwise feed its frames
+    /// on `sense/image` (docs/DEPLOY.md, "The camera").
     #[arg(long, value_name = "DEVICE")]
     pub device: Option<PathBuf>,
+    /// The pixel format asked of --device: gray8 (V4L2's GREY) or yuyv [default: gray8 when the
+    /// camera offers it, else yuyv].
+    #[arg(long, value_parser = parse_pixel_format, requires = "device")]
+    pub pixel_format: Option<PixelFormat>,
     /// The tag family: tag36h11, tag25h9, tag16h5 or tagStandard41h12.
     #[arg(long, default_value = "tag36h11")]
     pub family: TagFamily,
@@ -78,9 +86,9 @@ struct Counts {
     published: AtomicU64,
 }
 
-/// Capture-to-publish latencies in 1 ms buckets (the last one: 2 s or more), for the status
-/// lines: the capture stamp is the camera's wall clock, so on one host (the robot's camera
-/// and its detector, or a simulation) this is the latency the estimator sees.
+/// Latencies in 1 ms buckets (the last one: 2 s or more), for the status lines. The capture
+/// stamp is the camera's wall clock, so on one host (the robot's camera and its detector, or a
+/// simulation) capture to publish is the latency the estimator sees.
 #[derive(Debug, Clone)]
 struct Latencies {
     buckets: Vec<u64>,
@@ -124,24 +132,84 @@ impl Latencies {
     }
 }
 
-/// A frame looked at: what the detector found and how long it took.
+/// Where a frame's latency went, each stage's own histogram (wall-clock stamps on one host).
+#[derive(Debug, Clone, Default)]
+struct Stages {
+    /// Capture to publish: what the estimator sees.
+    total: Latencies,
+    /// Capture to the camera process's put (exposure and readout; the simulator's rendering).
+    camera: Latencies,
+    /// The put to here (Zenoh, the router).
+    wire: Latencies,
+    /// Waiting for the detector's thread.
+    waiting: Latencies,
+    /// Detecting, refining, solving.
+    detecting: Latencies,
+}
+
+impl Stages {
+    fn add(&mut self, looked: &Looked, published_ns: u64) {
+        let s = |from: u64, to: u64| (to as f64 - from as f64) * 1e-9;
+        self.total.add(s(looked.capture_ns, published_ns));
+        self.camera.add(s(looked.capture_ns, looked.sent_ns));
+        self.wire.add(s(looked.sent_ns, looked.received_ns));
+        self.waiting.add(s(looked.received_ns, looked.started_ns));
+        self.detecting.add(looked.took.as_secs_f64());
+    }
+
+    fn summary(&self) -> String {
+        let p = |l: &Latencies| match (l.quantile_ms(0.5), l.quantile_ms(0.99)) {
+            (Some(p50), Some(p99)) => format!("{p50:.0}/{p99:.0}"),
+            _ => "-".into(),
+        };
+        format!(
+            "{}; p50/p99 ms: camera {}, wire {}, waiting {}, detecting {}",
+            self.total.summary(),
+            p(&self.camera),
+            p(&self.wire),
+            p(&self.waiting),
+            p(&self.detecting)
+        )
+    }
+}
+
+/// A frame as it reached the node.
+struct Arrived {
+    frame: Frame,
+    /// Wall clock, when its sample or file was taken in.
+    received_ns: u64,
+}
+
+/// A frame looked at: what the detector found, and the stamps of its way here (wall clock).
 struct Looked {
-    frame_stamp_ns: u64,
+    capture_ns: u64,
+    sent_ns: u64,
+    received_ns: u64,
+    started_ns: u64,
     sighting: omni_tags::Sighting,
     took: Duration,
 }
 
+/// Where the frames come from.
+enum Source {
+    /// `sense/image`.
+    Key,
+    /// Image files, played at a rate.
+    Images { files: Vec<PathBuf>, rate_hz: f64 },
+    /// A V4L2 camera, opened.
+    Device(Box<camera::Opened>, camera::Settings),
+}
+
+fn parse_pixel_format(s: &str) -> Result<PixelFormat, String> {
+    match s {
+        "gray8" | "grey" | "GREY" => Ok(PixelFormat::Gray8),
+        "yuyv" | "YUYV" => Ok(PixelFormat::Yuyv),
+        _ => Err(format!("{s}: not a pixel format (gray8 or yuyv)")),
+    }
+}
+
 pub fn run(args: Args) -> Result<()> {
     omni_runtime::logging::init();
-    if let Some(device) = &args.device {
-        return Err(BadInput(format!(
-            "--device {}: this build of omni reads no V4L2 device; publish the camera's frames \
-             on sense/image (protocol/WIRE.md; docs/DEPLOY.md shows the RB5's camera) or \
-             replay image files with --images",
-            device.display()
-        ))
-        .into());
-    }
     let robot = configs::robot(args.robot_config.as_deref())?;
     let camera = robot.camera.as_ref().map(|c| c.pinhole()).ok_or_else(|| {
         BadInput("robot.toml has no [camera]: the detector needs its intrinsics".into())
@@ -154,16 +222,29 @@ pub fn run(args: Args) -> Result<()> {
         ..DetectorOptions::default()
     };
     options.validate().map_err(|e| BadInput(format!("detector options: {e}")))?;
-    let images = match &args.images {
-        Some(pattern) => {
-            if !(args.rate_hz.is_finite() && (0.1..=200.0).contains(&args.rate_hz)) {
-                bail!(BadInput(format!("--rate-hz {}: must be 0.1 to 200", args.rate_hz)));
-            }
+    if (args.images.is_some() || args.device.is_some())
+        && !(args.rate_hz.is_finite() && (0.1..=200.0).contains(&args.rate_hz))
+    {
+        bail!(BadInput(format!("--rate-hz {}: must be 0.1 to 200", args.rate_hz)));
+    }
+    let source = match (&args.images, &args.device) {
+        (Some(pattern), _) => {
             let files = image_files(pattern)?;
             info!("{} image files from {pattern} at {} Hz", files.len(), args.rate_hz);
-            Some(files)
+            Source::Images { files, rate_hz: args.rate_hz }
         }
-        None => None,
+        (None, Some(path)) => {
+            let settings = camera::Settings {
+                path: path.clone(),
+                width_px: camera.width_px,
+                height_px: camera.height_px,
+                rate_hz: args.rate_hz,
+                format: args.pixel_format,
+            };
+            // Opened before joining Zenoh: a camera that cannot be used is a clear error now.
+            Source::Device(Box::new(camera::open(&settings)?), settings)
+        }
+        (None, None) => Source::Key,
     };
     info!(
         "{} tags of {}, {}, {} x {} px camera (fx {:.1} px), decimate {}",
@@ -179,10 +260,10 @@ pub fn run(args: Args) -> Result<()> {
         std::fs::create_dir_all(dir)
             .map_err(|e| BadInput(format!("--draw {}: {e}", dir.display())))?;
     }
-    let (rate_hz, draw) = (args.rate_hz, args.draw.clone());
+    let draw = args.draw.clone();
     omni_runtime::block_on(async move {
         let node = Node::start("detector", &args.common).await?;
-        let result = shell(&node, options, camera, map, images, rate_hz, draw).await;
+        let result = shell(&node, options, camera, map, source, draw).await;
         node.close("done").await;
         result
     })?
@@ -193,11 +274,10 @@ async fn shell(
     options: DetectorOptions,
     camera: PinholeCamera,
     map: omni_landmarks::LandmarkMap,
-    images: Option<Vec<PathBuf>>,
-    rate_hz: f64,
+    source: Source,
     draw: Option<PathBuf>,
 ) -> Result<()> {
-    let frames: Arc<Newest<Frame>> = Arc::default();
+    let frames: Arc<Newest<Arrived>> = Arc::default();
     let counts: Arc<Counts> = Arc::default();
     let (looked_tx, mut looked) = tokio::sync::mpsc::channel::<Looked>(4);
     // The detector's thread: the C detector is used from the thread that made it.
@@ -216,8 +296,11 @@ async fn shell(
                 }
             };
             while !frames.is_closed() {
-                let Some(frame) = frames.take(Duration::from_millis(200)) else { continue };
-                let start = Instant::now();
+                let Some(Arrived { frame, received_ns }) = frames.take(Duration::from_millis(200))
+                else {
+                    continue;
+                };
+                let (started_ns, start) = (wall_ns(), Instant::now());
                 let sighting = sight.look(&frame.image);
                 if let Some(dir) = &draw {
                     let path = dir.join(format!("frame-{:020}.png", frame.capture_stamp_ns));
@@ -227,7 +310,10 @@ async fn shell(
                     }
                 }
                 let looked = Looked {
-                    frame_stamp_ns: frame.capture_stamp_ns,
+                    capture_ns: frame.capture_stamp_ns,
+                    sent_ns: frame.sent_stamp_ns,
+                    received_ns,
+                    started_ns,
                     sighting,
                     took: start.elapsed(),
                 };
@@ -238,73 +324,73 @@ async fn shell(
         })?
     };
     ready.recv().context("the detector's thread")?.context("the tag detector")?;
-    let key = node.robot().key(Topic::SenseImage).to_string();
-    let _subscription = match &images {
-        Some(_) => None,
-        None => {
-            let (frames, counts) = (frames.clone(), counts.clone());
-            let refused = RateLimit::new(WARN_EVERY);
-            info!("looking at frames on {key}");
-            Some(
-                node.subscribe_raw(&key, move |sample| {
-                    counts.received.fetch_add(1, Ordering::Relaxed);
-                    match frame_of(&sample.encoding().to_string(), &sample.payload(), &camera) {
-                        Ok(frame) => {
-                            frames.put(frame);
-                        }
-                        Err(e) => {
-                            let n = counts.refused.fetch_add(1, Ordering::Relaxed) + 1;
-                            if let Some(suppressed) = refused.check() {
-                                warn!(refused = n, suppressed, "frame refused: {e}");
-                            }
-                        }
-                    }
-                })
-                .await?,
-            )
-        }
-    };
-    let player = images.map(|files| {
-        let (frames, counts, clock) = (frames.clone(), counts.clone(), *node.clock());
-        tokio::spawn(async move {
-            let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz));
-            for path in files {
-                tick.tick().await;
-                counts.received.fetch_add(1, Ordering::Relaxed);
-                let capture_stamp_ns = clock.stamp_ns();
-                match GrayImage::read(&path) {
-                    Ok(image)
-                        if (image.width(), image.height())
-                            == (camera.width_px, camera.height_px) =>
-                    {
-                        frames.put(Frame { image, capture_stamp_ns });
-                    }
-                    Ok(image) => {
-                        counts.refused.fetch_add(1, Ordering::Relaxed);
-                        warn!(
-                            "{}: {} x {} px, but the camera is {} x {} px: skipped",
-                            path.display(),
-                            image.width(),
-                            image.height(),
-                            camera.width_px,
-                            camera.height_px
-                        );
-                    }
-                    Err(e) => {
-                        counts.refused.fetch_add(1, Ordering::Relaxed);
-                        warn!("{e}: skipped");
+    let refused = Arc::new(RateLimit::new(WARN_EVERY));
+    // What every source does with a frame, or with what could not be made one.
+    let take = {
+        let (frames, counts) = (frames.clone(), counts.clone());
+        move |frame: Result<Frame, String>| {
+            counts.received.fetch_add(1, Ordering::Relaxed);
+            match frame {
+                Ok(frame) => {
+                    frames.put(Arrived { frame, received_ns: wall_ns() });
+                }
+                Err(e) => {
+                    let n = counts.refused.fetch_add(1, Ordering::Relaxed) + 1;
+                    if let Some(suppressed) = refused.check() {
+                        warn!(refused = n, suppressed, "frame refused: {e}");
                     }
                 }
             }
-        })
-    });
+        }
+    };
+    let mut _subscription = None;
+    let mut player = None;
+    match source {
+        Source::Key => {
+            let key = node.robot().key(Topic::SenseImage).to_string();
+            info!("looking at frames on {key}");
+            let subscription = node
+                .subscribe_raw(&key, move |sample| {
+                    let frame =
+                        frame_of(&sample.encoding().to_string(), &sample.payload(), &camera);
+                    take(frame.map_err(|e| e.to_string()));
+                })
+                .await?;
+            _subscription = Some(subscription);
+        }
+        Source::Images { files, rate_hz } => {
+            let clock = *node.clock();
+            player = Some(tokio::spawn(async move {
+                let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz));
+                for path in files {
+                    tick.tick().await;
+                    let capture_stamp_ns = clock.stamp_ns();
+                    let frame =
+                        GrayImage::read(&path).map_err(|e| e.to_string()).and_then(|image| {
+                            frame_from(image, capture_stamp_ns, &camera)
+                                .map_err(|e| format!("{}: {e}", path.display()))
+                        });
+                    take(frame.map_err(|e| format!("{e}: skipped")));
+                }
+            }));
+        }
+        Source::Device(opened, settings) => {
+            let (clock, frames) = (*node.clock(), frames.clone());
+            // Its own thread: a frame is waited for in the driver. It ends within the frame
+            // timeout of the mailbox closing, or with the process.
+            std::thread::Builder::new().name("camera".into()).spawn(move || {
+                let running = || !frames.is_closed();
+                camera::stream(*opened, &settings, &camera, clock, running, take);
+            })?;
+        }
+    }
     let publisher = node.publisher::<LandmarkDetections>().await?;
     let mut reported = Reported::default();
     let mut status = tokio::time::interval(STATUS_EVERY);
     status.tick().await;
     let shutdown = omni_runtime::shutdown_signal();
     tokio::pin!(shutdown);
-    // Playing files: done after the last one. From the key: never.
+    // Playing files: done after the last one. From the key or a camera: never.
     let played = async {
         match player {
             Some(handle) => handle.await,
@@ -348,7 +434,7 @@ async fn shell(
                     reported.period.summary()
                 );
                 reported.slowest = Duration::ZERO;
-                reported.period = Latencies::default();
+                reported.period = Stages::default();
             }
         }
     };
@@ -372,13 +458,13 @@ async fn shell(
 struct Reported {
     unknown_told: BTreeSet<u32>,
     slowest: Duration,
-    period: Latencies,
-    run: Latencies,
+    period: Stages,
+    run: Stages,
 }
 
 async fn publish(
     publisher: &omni_runtime::Publisher<LandmarkDetections>,
-    looked: Looked,
+    mut looked: Looked,
     counts: &Counts,
     reported: &mut Reported,
 ) -> Result<()> {
@@ -395,14 +481,14 @@ async fn publish(
     }
     let msg = LandmarkDetections {
         header: Header::default(),
-        capture_stamp_ns: looked.frame_stamp_ns,
-        detections: looked.sighting.detections,
+        capture_stamp_ns: looked.capture_ns,
+        detections: std::mem::take(&mut looked.sighting.detections),
     };
     publisher.put(msg).await?;
     counts.published.fetch_add(1, Ordering::Relaxed);
-    let latency_s = (omni_runtime::clock::wall_ns() as f64 - looked.frame_stamp_ns as f64) * 1e-9;
-    reported.period.add(latency_s);
-    reported.run.add(latency_s);
+    let published_ns = wall_ns();
+    reported.period.add(&looked, published_ns);
+    reported.run.add(&looked, published_ns);
     Ok(())
 }
 

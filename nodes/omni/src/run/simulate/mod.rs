@@ -23,13 +23,14 @@ use omni_simulator::PlantConfig;
 
 use crate::BadInput;
 use crate::configs::{self, load_with_origin};
+use crate::node::CameraKind;
 use crate::plot::{self, TrajectoryPlot, TrajectorySample};
 use crate::run::StackFiles;
 use omni_estimator::{FilterConfig, SlamConfig};
 use omni_landmarks::LandmarkMap;
 use omni_lockstep::{Localization, Lockstep, Setup};
-use output::print_table;
 pub use output::{Counts, print_json, print_waypoints};
+use output::{json_summary, print_table, write_json};
 use trajectory::{TrajectoryRow, trajectory_writer};
 
 /// Simulated seconds allowed per goal before a run is declared stuck.
@@ -64,6 +65,11 @@ pub struct Args {
     /// With `--slam`: write the map built to this file (it loads with `--map`).
     #[arg(long, value_name = "FILE.toml", requires = "slam")]
     pub write_map: Option<PathBuf>,
+    /// With --map: `detections`, the camera is a model of a tag detector; `rendered`, its
+    /// frames are rendered from the true pose and the real detector finds the tags in them
+    /// (`omni tags`' detector alone, on the virtual clock; each image costs milliseconds).
+    #[arg(long, value_enum, default_value_t = CameraKind::Detections, requires = "map")]
+    pub camera: CameraKind,
 }
 
 fn bad(msg: String) -> anyhow::Error {
@@ -182,7 +188,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut csv_error: Option<csv::Error> = None;
     let want_plot = args.plot.is_some();
 
-    let sim = Lockstep::new(&prepared.setup);
+    let mut sim = Lockstep::new(&prepared.setup);
+    if args.camera == CameraKind::Rendered {
+        sim = sim
+            .with_rendered_camera(&prepared.setup, omni_tags::DetectorOptions::default())
+            .context("the tag detector")?;
+    }
+    let mut rendered = None;
     let waypoints: Vec<Pose2> = sim.planner().goals().iter().map(|(p, _)| *p).collect();
     let mut slam_map = None;
     let started = Instant::now();
@@ -190,6 +202,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         prepared.max_steps,
         |sim| {
             slam_map = sim.estimator_mut().slam_mut().map(|s| s.map());
+            rendered = sim.rendered_images();
         },
         |row| {
             if let Some(w) = csv.as_mut()
@@ -233,9 +246,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map_err(|e| bad(format!("{}: cannot write the map: {e}", path.display())))?;
     }
     if args.json {
-        print_json(&outcome, wall_time_s, Counts::Ticks)?;
+        let mut summary = json_summary(&outcome, wall_time_s, Counts::Ticks);
+        if let Some((images, found)) = rendered {
+            summary["rendered_camera"] =
+                serde_json::json!({ "images": images, "tags_found": found });
+        }
+        write_json(&summary)?;
     } else {
         print_table(&prepared, &outcome, wall_time_s);
+        if let Some((images, found)) = rendered {
+            println!("rendered camera: {images} images looked at, {found} tags found in them");
+        }
     }
     if !outcome.completed {
         anyhow::bail!(

@@ -39,6 +39,20 @@ fn errors(a: Pose2, b: Pose2) -> (f64, f64) {
 
 /// The `--json` object (also printed by `omni demo --json`).
 pub fn print_json(outcome: &Outcome, wall_time_s: f64, counts: Counts) -> anyhow::Result<()> {
+    write_json(&json_summary(outcome, wall_time_s, counts))
+}
+
+/// One line of JSON on stdout.
+pub fn write_json(summary: &serde_json::Value) -> anyhow::Result<()> {
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    serde_json::to_writer(&mut out, summary)?;
+    writeln!(out)?;
+    Ok(())
+}
+
+/// The run's summary, as `--json` prints it.
+pub fn json_summary(outcome: &Outcome, wall_time_s: f64, counts: Counts) -> serde_json::Value {
     let waypoints: Vec<serde_json::Value> = outcome
         .waypoints
         .iter()
@@ -78,11 +92,7 @@ pub fn print_json(outcome: &Outcome, wall_time_s: f64, counts: Counts) -> anyhow
         summary["detections_used"] = d.used.into();
         summary["detections_rejected"] = (d.rejected + d.unknown + d.too_late).into();
     }
-    let stdout = std::io::stdout();
-    let mut out = stdout.lock();
-    serde_json::to_writer(&mut out, &summary)?;
-    writeln!(out)?;
-    Ok(())
+    summary
 }
 
 fn fmt_pose(p: Pose2) -> String {
