@@ -30,7 +30,8 @@ arm="$target_dir/robot/omni"
 passed
 
 step "the x86 build (target/debug/omni; built by the tests already)"
-cargo build -q -p omni
+# The selection the suite built it with (tests/src/lib.rs omni_bin): the same features, no rebuild.
+cargo build -q --workspace --bins --tests --examples
 x86="$target_dir/debug/omni"
 work="$target_dir/omni-smoke"
 rm -rf "$work" && mkdir -p "$work"

@@ -39,7 +39,7 @@ const MARKER: &str = "<!-- The access table:";
 
 /// Every node or tool that declares a liveliness token (`Node::start` names, `omni record`):
 /// each must have a row.
-const TOKENS: [&str; 11] = [
+const TOKENS: [&str; 12] = [
     "motor-bridge",
     "planner",
     "controller",
@@ -49,6 +49,7 @@ const TOKENS: [&str; 11] = [
     "calibrate-sweep",
     "estop",
     "record",
+    "view",
     "simulator",
     // A tag detector on the robot (not an omni node: the robot's AprilTag pipeline, a script).
     "detector",

@@ -54,6 +54,8 @@ enum Command {
     Echo(inspect::echo::Args),
     /// Rate and jitter of keys, one line per key.
     Hz(inspect::hz::Args),
+    /// The live robot in Foxglove: a WebSocket server for every key, the 3D scene, teleop.
+    View(inspect::view::Args),
     /// Record keys to an MCAP file.
     Record(bag::record::Args),
     /// Re-publish an MCAP recording.
@@ -89,6 +91,7 @@ fn main() -> ExitCode {
         Command::Topics(a) => inspect::topics::run(a),
         Command::Echo(a) => inspect::echo::run(a),
         Command::Hz(a) => inspect::hz::run(a),
+        Command::View(a) => inspect::view::run(a),
         Command::Record(a) => bag::record::run(a),
         Command::Replay(a) => bag::replay::run(a),
         Command::Info(a) => bag::info::run(a),

@@ -4,3 +4,4 @@ pub mod echo;
 pub mod hz;
 pub mod live;
 pub mod topics;
+pub mod view;

@@ -1,0 +1,170 @@
+//! `omni view` against a real stack (issue 16), through a WebSocket client speaking Foxglove's
+//! protocol (`foxglove.sdk.v1`) as the Foxglove app does: serverInfo, the stack's keys
+//! advertised, a subscription decoded, a twist client-published that moves the simulator, and
+//! the deadman stopping it when the client goes quiet.
+
+use std::time::{Duration, Instant};
+
+use futures_util::{SinkExt as _, StreamExt as _};
+use omni_protocol::{BridgeStatus, PoseEstimate};
+use omni_runtime::Node;
+use omni_tests::{Stack, free_port};
+use serde_json::{Value, json};
+use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::tungstenite::client::IntoClientRequest as _;
+
+type Socket =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// Connects to `omni view` on `port`, retrying until it listens (deadline 20 s).
+async fn connect(port: u16) -> Socket {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let mut request = format!("ws://127.0.0.1:{port}").into_client_request().unwrap();
+        request.headers_mut().insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+        match tokio_tungstenite::connect_async(request).await {
+            Ok((socket, response)) => {
+                let protocol = response.headers().get("Sec-WebSocket-Protocol").cloned();
+                assert_eq!(protocol.unwrap(), "foxglove.sdk.v1");
+                return socket;
+            }
+            Err(e) if Instant::now() < deadline => {
+                let _ = e;
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            Err(e) => panic!("omni view not listening on {port} within 20 s: {e}"),
+        }
+    }
+}
+
+/// The next message, text as JSON or binary as bytes; panics after 20 s.
+async fn next(socket: &mut Socket, what: &str) -> Result<Value, Vec<u8>> {
+    loop {
+        match tokio::time::timeout(Duration::from_secs(20), socket.next()).await {
+            Ok(Some(Ok(Message::Text(t)))) => return Ok(serde_json::from_str(&t).unwrap()),
+            Ok(Some(Ok(Message::Binary(b)))) => return Err(b.to_vec()),
+            Ok(Some(Ok(_))) => continue,
+            other => panic!("no message while waiting for {what}: {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn foxglove_sees_the_stack_and_steers_the_simulator_until_the_deadman() {
+    omni_runtime::block_on(async {
+        let mut stack = Stack::new("view");
+        let port = free_port();
+        stack.node("simulator", &[]);
+        stack.node("view", &["--port", &port.to_string()]);
+        let node = Node::start("test", &stack.client_args()).await.unwrap();
+        let mut truths = node.subscriber_on::<PoseEstimate>(omni_protocol::Topic::SimTruth).await.unwrap();
+        let mut socket = connect(port).await;
+
+        let info = next(&mut socket, "serverInfo").await.expect("serverInfo is text");
+        assert_eq!(info["op"], "serverInfo", "{info}");
+        let caps = info["capabilities"].as_array().unwrap();
+        assert!(caps.contains(&json!("clientPublish")), "{info}");
+
+        // The simulator's keys and the derived channels, as they appear.
+        let robot = stack.robot.clone();
+        let truth_key = format!("omni/{robot}/sim/truth");
+        let mut channels: Vec<Value> = Vec::new();
+        let wanted = [truth_key.as_str(), "/omni/tf", "/omni/scene"];
+        while !wanted.iter().all(|t| channels.iter().any(|c| c["topic"] == *t)) {
+            if let Ok(msg) = next(&mut socket, "the advertisements").await
+                && msg["op"] == "advertise"
+            {
+                channels.extend(msg["channels"].as_array().unwrap().iter().cloned());
+            }
+        }
+        let truth = channels.iter().find(|c| c["topic"] == truth_key.as_str()).unwrap();
+        assert_eq!(truth["encoding"], "json");
+        assert_eq!(truth["schemaName"], "omni.PoseEstimate");
+        assert_eq!(truth["schemaEncoding"], "jsonschema");
+        let schema: Value = serde_json::from_str(truth["schema"].as_str().unwrap()).unwrap();
+        assert_eq!(schema["title"], "omni.PoseEstimate");
+        let tf = channels.iter().find(|c| c["topic"] == "/omni/tf").unwrap();
+        assert_eq!(tf["schemaName"], "foxglove.FrameTransform");
+
+        // Subscribe to the truth: a message frame (opcode 1, subscription id, time, JSON).
+        let subscribe = json!({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": truth["id"]}]});
+        socket.send(Message::Text(subscribe.to_string().into())).await.unwrap();
+        let pose_x = loop {
+            if let Err(frame) = next(&mut socket, "a sim/truth message").await {
+                assert_eq!(frame[0], 1, "a message-data frame");
+                assert_eq!(u32::from_le_bytes(frame[1..5].try_into().unwrap()), 7);
+                let msg: Value = serde_json::from_slice(&frame[13..]).unwrap();
+                break msg["pose"]["x"].as_f64().expect("pose.x in the JSON");
+            }
+        };
+        assert!(pose_x.abs() < 1e-9, "the simulator starts at the origin: {pose_x}");
+
+        // Teleop as Foxglove's panel does it: advertise geometry_msgs/Twist, then publish.
+        let advertise = json!({"op": "advertise", "channels": [{
+            "id": 3, "topic": "/cmd_vel", "encoding": "json", "schemaName": "geometry_msgs/Twist"
+        }]});
+        socket.send(Message::Text(advertise.to_string().into())).await.unwrap();
+        let twist = json!({"linear": {"x": 0.2, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": 0.0}});
+        let mut frame = vec![1u8];
+        frame.extend(3u32.to_le_bytes());
+        frame.extend(twist.to_string().into_bytes());
+        let started = Instant::now();
+        let mut moved = None;
+        while started.elapsed() < Duration::from_secs(15) {
+            socket.send(Message::Binary(frame.clone().into())).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            while let Ok(Some(t)) = tokio::time::timeout(Duration::ZERO, truths.recv()).await {
+                if t.msg.pose.x > 0.05 && moved.is_none() {
+                    moved = Some(started.elapsed());
+                }
+            }
+            if moved.is_some_and(|m| started.elapsed() > m + Duration::from_millis(500)) {
+                break;
+            }
+        }
+        let moved = moved.expect("the simulator drove forward under the client's twists");
+        // The client goes quiet (still connected, its channel still advertised): the bridge's
+        // deadman for the teleop source stops the wheels.
+        let quiet = Instant::now();
+        let stopped = loop {
+            assert!(quiet.elapsed() < Duration::from_secs(10), "still moving 10 s after the last twist");
+            let t = tokio::time::timeout(Duration::from_secs(5), truths.recv()).await.unwrap().unwrap();
+            let v = t.msg.twist.vx.hypot(t.msg.twist.vy);
+            if v < 1e-3 {
+                break quiet.elapsed();
+            }
+        };
+        // The e-stop channel: any message on a topic ending in `estop` engages it.
+        let mut bridge = node.subscriber::<BridgeStatus>().await.unwrap();
+        let advertise = json!({"op": "advertise", "channels": [{
+            "id": 4, "topic": "/omni/estop", "encoding": "json", "schemaName": "omni.EStop"
+        }]});
+        socket.send(Message::Text(advertise.to_string().into())).await.unwrap();
+        let mut frame = vec![1u8];
+        frame.extend(4u32.to_le_bytes());
+        frame.extend(b"{}");
+        socket.send(Message::Binary(frame.into())).await.unwrap();
+        let engaged = Instant::now();
+        loop {
+            let s = tokio::time::timeout(Duration::from_secs(10), bridge.recv()).await;
+            let s = s.expect("a state/bridge within 10 s").unwrap();
+            if let Some(reason) = s.msg.estop {
+                assert!(reason.contains("omni view"), "{reason}");
+                break;
+            }
+        }
+        println!(
+            "VIEW: e-stop latched {:.2} s after the client's message",
+            engaged.elapsed().as_secs_f64()
+        );
+        println!(
+            "VIEW: the simulator moved {:.2} s after the first client twist; stopped {:.2} s after the last",
+            moved.as_secs_f64(),
+            stopped.as_secs_f64()
+        );
+        let p = stack.proc("view").unwrap();
+        assert!(p.is_running(), "omni view died:\n{}", p.log());
+        node.close("done").await;
+    })
+    .unwrap();
+}
