@@ -6,7 +6,7 @@
 use std::time::{Duration, Instant};
 
 use futures_util::{SinkExt as _, StreamExt as _};
-use omni_protocol::{BridgeStatus, PoseEstimate};
+use omni_protocol::{BridgeStatus, PoseEstimate, Topic, TwistCmd};
 use omni_runtime::Node;
 use omni_tests::{Stack, free_port};
 use serde_json::{Value, json};
@@ -57,7 +57,7 @@ fn foxglove_sees_the_stack_and_steers_the_simulator_until_the_deadman() {
         stack.node("simulator", &[]);
         stack.node("view", &["--port", &port.to_string()]);
         let node = Node::start("test", &stack.client_args()).await.unwrap();
-        let mut truths = node.subscriber_on::<PoseEstimate>(omni_protocol::Topic::SimTruth).await.unwrap();
+        let mut truths = node.subscriber_on::<PoseEstimate>(Topic::SimTruth).await.unwrap();
         let mut socket = connect(port).await;
 
         let info = next(&mut socket, "serverInfo").await.expect("serverInfo is text");
@@ -134,6 +134,35 @@ fn foxglove_sees_the_stack_and_steers_the_simulator_until_the_deadman() {
                 break quiet.elapsed();
             }
         };
+        // A twist that is not understood is a zero on cmd/twist/teleop at once, not silence.
+        // (cmd/twist/*: no controller runs here, the view's teleop is the only source.)
+        let mut teleop = node.subscriber::<TwistCmd>().await.unwrap();
+        // Good twists until the new subscription's route is up and one comes through.
+        let deadline = Instant::now() + Duration::from_secs(10);
+        loop {
+            socket.send(Message::Binary(frame.clone().into())).await.unwrap();
+            let got = tokio::time::timeout(Duration::from_millis(100), teleop.recv()).await;
+            if let Ok(Some(t)) = got {
+                assert!(!t.msg.twist.is_zero(), "a good twist comes as it was");
+                break;
+            }
+            assert!(Instant::now() < deadline, "no twist on cmd/twist/teleop within 10 s");
+        }
+        let mut garbage = vec![1u8];
+        garbage.extend(3u32.to_le_bytes());
+        garbage.extend(br#"{"linear": {"x": "full speed"}}"#);
+        socket.send(Message::Binary(garbage.into())).await.unwrap();
+        // The good twists still on their way, then the zero.
+        let zero = loop {
+            let t = tokio::time::timeout(Duration::from_secs(5), teleop.recv()).await;
+            let t = t.expect("a twist within 5 s of the garbage").unwrap();
+            if t.msg.twist.is_zero() {
+                break t;
+            }
+        };
+        assert!(zero.msg.twist.is_zero(), "garbage is a zero");
+        let log = stack.proc("view").unwrap().log();
+        assert!(log.contains("/linear/x") && log.contains("zero sent"), "the view says why:\n{log}");
         // The e-stop channel: any message on a topic ending in `estop` engages it.
         let mut bridge = node.subscriber::<BridgeStatus>().await.unwrap();
         let advertise = json!({"op": "advertise", "channels": [{
