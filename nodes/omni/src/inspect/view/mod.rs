@@ -1,4 +1,4 @@
-//! `omni view`: the live robot in Foxglove (or Lichtblick) over WebSocket, through the
+//! `omni view`: the live robot in Foxglove over WebSocket (`foxglove.sdk.v1`), through the
 //! `foxglove` crate's server. Every key of `omni/<robot>/**` that carries an omni type is a
 //! channel with the JSON and JSON Schema `omni record` writes (`omni_bag`'s conversion, one
 //! implementation), advertised when the key is first seen and unadvertised when it has been
