@@ -40,6 +40,13 @@ pub fn capture_stamp_ns(now_stamp_ns: u64, monotonic_ns: u64, driver_ns: Option<
     now_stamp_ns.saturating_sub(age_ns)
 }
 
+/// Frames the driver dropped between sequence numbers `last` and `now` (they count up by one a
+/// frame and wrap; a repeat or a step back, as after a restart, is none).
+pub fn frames_skipped(last: u32, now: u32) -> u32 {
+    let step = now.wrapping_sub(last);
+    if step == 0 || step > u32::MAX / 2 { 0 } else { step - 1 }
+}
+
 #[cfg(feature = "v4l2")]
 pub use device::{Opened, open, stream};
 
@@ -250,7 +257,7 @@ mod device {
                 sec as u64 * 1_000_000_000 + usec as u64 * 1_000
             });
             let stamp_ns = capture_stamp_ns(clock.stamp_ns(), monotonic_ns(), driver_ns);
-            if let Some(skipped) = last_sequence.map(|l| meta.sequence.wrapping_sub(l) - 1)
+            if let Some(skipped) = last_sequence.map(|l| frames_skipped(l, meta.sequence))
                 && skipped > 0
                 && let Some(suppressed) = lost.check()
             {
@@ -291,6 +298,15 @@ mod device {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn skipped_frames_are_counted_from_the_sequence() {
+        assert_eq!(frames_skipped(7, 8), 0);
+        assert_eq!(frames_skipped(7, 10), 2);
+        assert_eq!(frames_skipped(u32::MAX, 1), 1, "across the wrap");
+        assert_eq!(frames_skipped(7, 7), 0, "a repeat");
+        assert_eq!(frames_skipped(7, 3), 0, "a step back (the stream restarted)");
+    }
 
     #[test]
     fn a_frames_age_on_the_driver_clock_carries_over_to_the_nodes() {
