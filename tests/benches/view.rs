@@ -16,30 +16,12 @@ use futures_util::{SinkExt as _, StreamExt as _};
 use omni_protocol::{Pose2, PoseEstimate, Twist2};
 use omni_runtime::Node;
 use omni_runtime::clock::wall_ns;
+use omni_tests::foxglove::{Socket, connect};
 use omni_tests::{Stack, free_port};
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
-use tokio_tungstenite::tungstenite::client::IntoClientRequest as _;
-
-type Socket =
-    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
 const SAMPLES: usize = 1500;
-
-async fn connect(port: u16) -> Socket {
-    let deadline = Instant::now() + Duration::from_secs(30);
-    loop {
-        let mut request = format!("ws://127.0.0.1:{port}").into_client_request().unwrap();
-        request.headers_mut().insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
-        match tokio_tungstenite::connect_async(request).await {
-            Ok((socket, _)) => return socket,
-            Err(_) if Instant::now() < deadline => {
-                tokio::time::sleep(Duration::from_millis(100)).await
-            }
-            Err(e) => panic!("omni view not listening: {e}"),
-        }
-    }
-}
 
 /// Subscribes to every channel advertised until `until` topics are among them; returns the
 /// subscription ids by topic.

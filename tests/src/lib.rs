@@ -12,8 +12,10 @@
 //! * [`terminal::Terminal`] is a pty for interactive commands ([`spawn_on_terminal`]).
 //! * [`skip`]: a test that cannot run here says so visibly, and fails under CI.
 //! * [`mcap_read::stream`] reads a recording back, whole or cut short.
+//! * [`foxglove::connect`]: a Foxglove WebSocket client's connection to `omni view`.
 
 pub mod crash;
+pub mod foxglove;
 pub mod mcap_read;
 pub mod skip;
 pub mod terminal;

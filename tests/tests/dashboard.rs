@@ -12,12 +12,10 @@ use std::time::{Duration, Instant};
 use futures_util::{SinkExt as _, StreamExt as _};
 use omni_protocol::{BridgeStatus, PoseEstimate, Topic};
 use omni_runtime::Node;
+use omni_tests::foxglove::Socket;
 use omni_tests::{Stack, free_port, skip, spawn_command, until, workspace};
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
-
-type Socket =
-    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
 const CHROMIUM: &str = "/usr/bin/chromium";
 

@@ -8,34 +8,10 @@ use std::time::{Duration, Instant};
 use futures_util::{SinkExt as _, StreamExt as _};
 use omni_protocol::{BridgeStatus, PoseEstimate, Topic, TwistCmd};
 use omni_runtime::Node;
+use omni_tests::foxglove::{Socket, connect};
 use omni_tests::{Stack, free_port};
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
-use tokio_tungstenite::tungstenite::client::IntoClientRequest as _;
-
-type Socket =
-    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
-
-/// Connects to `omni view` on `port`, retrying until it listens (deadline 20 s).
-async fn connect(port: u16) -> Socket {
-    let deadline = Instant::now() + Duration::from_secs(20);
-    loop {
-        let mut request = format!("ws://127.0.0.1:{port}").into_client_request().unwrap();
-        request.headers_mut().insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
-        match tokio_tungstenite::connect_async(request).await {
-            Ok((socket, response)) => {
-                let protocol = response.headers().get("Sec-WebSocket-Protocol").cloned();
-                assert_eq!(protocol.unwrap(), "foxglove.sdk.v1");
-                return socket;
-            }
-            Err(e) if Instant::now() < deadline => {
-                let _ = e;
-                tokio::time::sleep(Duration::from_millis(100)).await;
-            }
-            Err(e) => panic!("omni view not listening on {port} within 20 s: {e}"),
-        }
-    }
-}
 
 /// The next message, text as JSON or binary as bytes; panics after 20 s.
 async fn next(socket: &mut Socket, what: &str) -> Result<Value, Vec<u8>> {

@@ -334,6 +334,15 @@ pub fn client_twist(json: &[u8]) -> Result<Twist2, String> {
     Ok(twist)
 }
 
+/// The reason a client gave (`{"reason": "..."}`), for the logs and `state/bridge`; anything
+/// else is still a stop.
+pub fn client_reason(payload: &[u8]) -> String {
+    let given = serde_json::from_slice::<serde_json::Value>(payload).ok().and_then(|v| {
+        v["reason"].as_str().map(|r| r.chars().filter(|c| !c.is_control()).take(80).collect())
+    });
+    format!("omni view: {}", given.unwrap_or_else(|| "a Foxglove client".to_owned()))
+}
+
 fn timestamp(stamp_ns: u64) -> Timestamp {
     Timestamp::new((stamp_ns / 1_000_000_000) as u32, (stamp_ns % 1_000_000_000) as u32)
 }

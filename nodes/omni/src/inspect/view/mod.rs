@@ -33,7 +33,7 @@ use omni_runtime::{CommonArgs, Node, RateLimit};
 use tokio::sync::mpsc;
 use tracing::{info, warn};
 
-use self::core::{Out, Tag, ViewCore, client_twist};
+use self::core::{Out, Tag, ViewCore, client_reason, client_twist};
 use crate::{BadInput, configs};
 
 #[derive(Debug, clap::Args)]
@@ -111,15 +111,6 @@ fn is_twist(channel: &ClientChannel) -> bool {
 
 fn is_estop(channel: &ClientChannel) -> bool {
     channel.topic.ends_with("estop")
-}
-
-/// The reason a client gave (`{"reason": "..."}`), for the logs and `state/bridge`; anything
-/// else is still a stop.
-fn client_reason(payload: &[u8]) -> String {
-    let given = serde_json::from_slice::<serde_json::Value>(payload).ok().and_then(|v| {
-        v["reason"].as_str().map(|r| r.chars().filter(|c| !c.is_control()).take(80).collect())
-    });
-    format!("omni view: {}", given.unwrap_or_else(|| "a Foxglove client".to_owned()))
 }
 
 fn is_release(channel: &ClientChannel) -> bool {
