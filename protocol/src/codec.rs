@@ -12,6 +12,7 @@ use crate::cmd::{EStop, EStopRelease, TwistCmd, WheelDutyCmd};
 use crate::common::Header;
 use crate::keys::Topic;
 use crate::map::LandmarkMapState;
+use crate::param::ParamChange;
 use crate::plan::{Goal, GoalStatus};
 use crate::sense::LandmarkDetections;
 use crate::state::{BridgeStatus, PoseEstimate, WheelState};
@@ -22,7 +23,8 @@ use crate::state::{BridgeStatus, PoseEstimate, WheelState};
 /// message, a [`LandmarkDetections`] with its 64 detections, claims 3,360 bytes (16 header, 8
 /// capture stamp, 8 length, 52 per detection); a [`LandmarkMapState`] with its 64 landmarks
 /// 3,641 (16 header, 1 flag, 32 counts, 8 length, 56 per landmark); a [`BridgeStatus`] with
-/// every text at its limit is under 1,100 bytes.
+/// every text at its limit is under 1,100 bytes, a [`ParamChange`] with its four strings at
+/// their limits 1,296 (16 header, then per string 8 length and its bytes: 64, 160, 512, 512).
 pub const DECODE_LIMIT_BYTES: usize = 4096;
 
 /// The MIME-like prefix of every Omni encoding string.
@@ -123,6 +125,7 @@ message!(
     LandmarkDetections::check
 );
 message!(LandmarkMapState, "omni.LandmarkMapState", 1, Topic::StateMap, LandmarkMapState::check);
+message!(ParamChange, "omni.ParamChange", 1, Topic::LogParam, ParamChange::check);
 
 /// Encodes a message: version byte, then bincode.
 pub fn encode<T: Message>(msg: &T) -> Vec<u8> {
@@ -188,6 +191,7 @@ pub enum AnyMessage {
     PoseEstimate(PoseEstimate),
     LandmarkDetections(LandmarkDetections),
     LandmarkMapState(LandmarkMapState),
+    ParamChange(ParamChange),
 }
 
 /// Calls `$body` with `$T` bound to the message type whose name is `$name`.
@@ -240,13 +244,17 @@ macro_rules! with_message_type {
                 type $T = $crate::LandmarkMapState;
                 $body
             }
+            n if n == <$crate::ParamChange>::TYPE_NAME => {
+                type $T = $crate::ParamChange;
+                $body
+            }
             _ => $otherwise,
         }
     }};
 }
 
 /// Every message type's name, for help texts.
-pub const TYPE_NAMES: [&str; 11] = [
+pub const TYPE_NAMES: [&str; 12] = [
     Goal::TYPE_NAME,
     GoalStatus::TYPE_NAME,
     TwistCmd::TYPE_NAME,
@@ -258,6 +266,7 @@ pub const TYPE_NAMES: [&str; 11] = [
     PoseEstimate::TYPE_NAME,
     LandmarkDetections::TYPE_NAME,
     LandmarkMapState::TYPE_NAME,
+    ParamChange::TYPE_NAME,
 ];
 
 macro_rules! any_from {
@@ -278,7 +287,8 @@ any_from!(
     BridgeStatus,
     PoseEstimate,
     LandmarkDetections,
-    LandmarkMapState
+    LandmarkMapState,
+    ParamChange
 );
 
 impl AnyMessage {
@@ -305,6 +315,7 @@ impl AnyMessage {
             AnyMessage::PoseEstimate(_) => PoseEstimate::TYPE_NAME,
             AnyMessage::LandmarkDetections(_) => LandmarkDetections::TYPE_NAME,
             AnyMessage::LandmarkMapState(_) => LandmarkMapState::TYPE_NAME,
+            AnyMessage::ParamChange(_) => ParamChange::TYPE_NAME,
         }
     }
 
@@ -321,6 +332,7 @@ impl AnyMessage {
             AnyMessage::PoseEstimate(m) => &m.header,
             AnyMessage::LandmarkDetections(m) => &m.header,
             AnyMessage::LandmarkMapState(m) => &m.header,
+            AnyMessage::ParamChange(m) => &m.header,
         }
     }
 }

@@ -156,12 +156,14 @@ pub enum Topic {
     SimTruth,
     SenseLandmarks,
     StateMap,
+    /// `log/param`: a node's runtime parameter changed ([`crate::ParamChange`]).
+    LogParam,
     /// Camera frames ([`crate::image`]: their own encoding, not bincode).
     SenseImage,
 }
 
 impl Topic {
-    pub const ALL: [Topic; 13] = [
+    pub const ALL: [Topic; 14] = [
         Topic::PlanGoal,
         Topic::PlanStatus,
         Topic::CmdTwist,
@@ -174,6 +176,7 @@ impl Topic {
         Topic::SimTruth,
         Topic::SenseLandmarks,
         Topic::StateMap,
+        Topic::LogParam,
         Topic::SenseImage,
     ];
 
@@ -197,6 +200,7 @@ impl Topic {
             Topic::SimTruth => "sim/truth",
             Topic::SenseLandmarks => "sense/landmarks",
             Topic::StateMap => "state/map",
+            Topic::LogParam => "log/param",
             Topic::SenseImage => "sense/image",
         }
     }
@@ -271,7 +275,7 @@ impl FromStr for Key {
 
 /// Short names for a robot's topics on the command line: `omni echo pose` is
 /// `omni echo state/pose`.
-pub const ALIASES: [(&str, Topic); 13] = [
+pub const ALIASES: [(&str, Topic); 14] = [
     ("pose", Topic::StatePose),
     ("wheels", Topic::StateWheels),
     ("bridge", Topic::StateBridge),
@@ -284,6 +288,7 @@ pub const ALIASES: [(&str, Topic); 13] = [
     ("truth", Topic::SimTruth),
     ("landmarks", Topic::SenseLandmarks),
     ("map", Topic::StateMap),
+    ("param", Topic::LogParam),
     ("image", Topic::SenseImage),
 ];
 

@@ -4,7 +4,7 @@
 //! * One module per direction of flow: [`plan`] (planner <-> controller), [`cmd`] (to the
 //!   actuators), [`state`] (from the robot and the estimator), [`sense`] (what the robot's
 //!   sensors perceive; camera frames in [`image`], their own raw layout), [`map`] (the
-//!   estimator's landmark map).
+//!   estimator's landmark map), [`param`] (a node's runtime parameter changed).
 //! * [`keys`]: the Zenoh key expressions `omni/<robot>/<topic>`.
 //! * [`codec`]: the one place that knows the byte format (version byte + bincode 2).
 //!
@@ -18,6 +18,7 @@ pub mod common;
 pub mod image;
 pub mod keys;
 pub mod map;
+pub mod param;
 pub mod plan;
 pub mod sense;
 pub mod state;
@@ -28,6 +29,7 @@ pub use common::{Header, Pose2, Twist2, Wheel};
 pub use image::{IMAGE_ENCODING, ImageError, ImageFrame, PixelFormat};
 pub use keys::{Key, KeyArgError, KeyError, RobotName, RobotScope, SourceName, Topic};
 pub use map::{DetectionCounts, LandmarkMapState, MAX_LANDMARKS, MapLandmark};
+pub use param::{PARAM_NAME_MAX_BYTES, PARAM_NODE_MAX_BYTES, PARAM_VALUE_MAX_BYTES, ParamChange};
 pub use plan::{Goal, GoalState, GoalStatus, Hold, Tolerance};
 pub use sense::{Detection, LandmarkDetections, MAX_DETECTIONS};
 pub use state::{BridgeStatus, LinkStatus, PoseEstimate, WheelMark, WheelState};

@@ -113,6 +113,12 @@ proptest! {
         let counts = DetectionCounts { used, rejected, unknown, too_late };
         round_trip(LandmarkMapState { header: h, slam, counts, landmarks });
     }
+
+    #[test]
+    fn param_change_round_trips(h in header(), node in ".{0,80}", name in ".{0,200}",
+                                value in ".{0,600}", previous in ".{0,600}") {
+        round_trip(ParamChange { header: h, ..ParamChange::new(&node, &name, &value, &previous) });
+    }
 }
 
 fn map_landmark() -> impl Strategy<Value = MapLandmark> {
@@ -326,10 +332,13 @@ fn each_type_has_its_own_topic() {
         PoseEstimate::TOPIC,
         LandmarkDetections::TOPIC,
         LandmarkMapState::TOPIC,
+        ParamChange::TOPIC,
     ];
     assert_eq!(TwistCmd::TOPIC.as_str(), "cmd/twist");
     assert_eq!(LandmarkDetections::TOPIC.as_str(), "sense/landmarks");
     assert_eq!(LandmarkMapState::TOPIC.as_str(), "state/map");
+    assert_eq!(ParamChange::TOPIC.as_str(), "log/param");
+    assert_eq!(topics.len(), omni_protocol::codec::TYPE_NAMES.len());
     let mut unique = topics.to_vec();
     unique.sort();
     unique.dedup();
@@ -444,6 +453,38 @@ fn wire_md_landmark_map_state_dump_is_exact() {
     assert_eq!(any, AnyMessage::LandmarkMapState(landmark_map_state()));
 }
 
+fn param_change() -> ParamChange {
+    ParamChange {
+        header: Header::new(4, 1_000_000_000),
+        ..ParamChange::new("controller", "controller.gains.k_rho", "1.5", "4.0")
+    }
+}
+
+#[test]
+fn wire_md_param_change_dump_is_exact() {
+    let bytes = encode(&param_change());
+    assert_eq!(hex(&wire_dump("ParamChange")), hex(&bytes));
+    assert_eq!(ParamChange::ENCODING, "application/x-omni-bincode;omni.ParamChange/1");
+    let any = AnyMessage::decode(ParamChange::ENCODING, &bytes).unwrap();
+    assert_eq!(any, AnyMessage::ParamChange(param_change()));
+}
+
+#[test]
+fn over_long_param_changes_are_refused_naming_the_field() {
+    let mut m = param_change();
+    m.previous = "9".repeat(PARAM_VALUE_MAX_BYTES + 1);
+    let err = decode::<ParamChange>(&encode(&m)).unwrap_err();
+    assert!(matches!(err, DecodeError::Invalid { .. }), "{err}");
+    assert!(err.to_string().contains("ParamChange.previous (length) = 513"), "{err}");
+    // A name claiming 2^32 bytes: refused at the length prefix, before any allocation.
+    let mut huge = vec![ParamChange::VERSION, 0, 0, 0];
+    huge.extend_from_slice(&[0xfc, 0xff, 0xff, 0xff, 0xff]);
+    assert_eq!(
+        decode::<ParamChange>(&huge),
+        Err(DecodeError::OverLimit { ty: "omni.ParamChange" })
+    );
+}
+
 #[test]
 fn bad_map_landmarks_are_refused_naming_the_field() {
     let refused = |f: &dyn Fn(&mut MapLandmark), field: &str| {
@@ -553,6 +594,18 @@ fn the_largest_bridge_status_fits_the_decode_limit() {
     let bytes = encode(&status);
     assert!(bytes.len() <= DECODE_LIMIT_BYTES, "{} bytes", bytes.len());
     assert_eq!(decode::<BridgeStatus>(&bytes).unwrap(), status);
+}
+
+#[test]
+fn the_largest_param_change_fits_the_decode_limit() {
+    let long = "é".repeat(400);
+    let change = ParamChange {
+        header: Header::new(u64::MAX, u64::MAX),
+        ..ParamChange::new(&long, &long, &long, &long)
+    };
+    let bytes = encode(&change);
+    assert!(bytes.len() <= DECODE_LIMIT_BYTES, "{} bytes", bytes.len());
+    assert_eq!(decode::<ParamChange>(&bytes).unwrap(), change);
 }
 
 #[test]

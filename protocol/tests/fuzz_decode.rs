@@ -80,6 +80,7 @@ fn random_bytes_never_panic_or_overallocate() {
     hammer::<BridgeStatus>(9);
     hammer::<LandmarkDetections>(10);
     hammer::<LandmarkMapState>(12);
+    hammer::<ParamChange>(14);
     // In the same test: the allocation watch is global, a test beside it would disturb it.
     random_detection_lists(11);
     random_landmark_lists(13);

@@ -629,3 +629,89 @@ async fn a_viewer_cannot_turn_a_motor_by_any_key() {
     viewer.close().await.unwrap();
     operator.close().await.unwrap();
 }
+
+// ---------------------------------------------------------------------------------------------
+// Runtime parameters through the policy.
+
+/// A real `omni controller` behind the shipped router (as user `controller`, from the laptop):
+/// every user reads its parameters, only the operator's set reaches it, the change is on
+/// `log/param`, and nobody else can serve the controller's parameters in its place.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn only_the_operator_sets_a_parameter_and_everyone_reads_them() {
+    use omni_runtime::params::client;
+    let etc = EtcOmni::new("acl-param");
+    let at = format!("tcp/127.0.0.1:{}", free_port());
+    let robot = unique_robot("acl-param");
+    let path = |p: &Path| p.display().to_string();
+    let (robot_cfg, laptop_cfg, users) =
+        (path(&etc.config("robot.json5")), path(&etc.config("laptop.json5")), path(&etc.users()));
+    let _router = spawn("router", &["router", "--zenoh", &robot_cfg, "--listen", &at], &[]);
+    let controller_args = [
+        "controller",
+        "--robot",
+        &robot,
+        "--zenoh",
+        &laptop_cfg,
+        "--connect",
+        &at,
+        "--user",
+        "controller",
+        "--credentials",
+        &users,
+    ];
+    let mut controller = spawn("controller", &controller_args, &[]);
+    let laptop = etc.config("laptop.json5");
+    let open_as = |user: &str| {
+        let c = client(&laptop, &at, Some(user), Some(&etc.users()), 10_000);
+        let user = user.to_owned();
+        async move { zenoh::open(c).await.unwrap_or_else(|e| panic!("{user} cannot open: {e}")) }
+    };
+    let observer = open_as("viewer").await;
+    let (_changes, inbox) = subscribe(&observer, &format!("omni/{robot}/log/param")).await;
+    let (short, long) = (Duration::from_millis(800), Duration::from_secs(3));
+    let name = "controller.gains.k_rho";
+    let k_rho = |p: &omni_mecanum::params::Param| p.value.as_f64();
+    let deadline = Instant::now() + TIMEOUT;
+    while client::get(&observer, &robot, name, short).await.is_err() {
+        assert!(Instant::now() < deadline, "the controller never answered:\n{}", controller.log());
+    }
+
+    // A viewer serving the controller's parameters is refused at the router: the operator's
+    // list comes from the controller alone.
+    let viewer = open_as("viewer").await;
+    let _fake = viewer
+        .declare_queryable(format!("omni/{robot}/param/controller/**"))
+        .callback(|q| {
+            let _ = zenoh::Wait::wait(q.reply(q.key_expr().clone(), "{\"name\":\"fake\"}"));
+        })
+        .await
+        .expect("declared locally");
+
+    let table = Table::from_deploy_md();
+    for (n, user) in table.users.iter().enumerate() {
+        let s = open_as(user).await;
+        let got = client::get(&s, &robot, name, long).await;
+        let got = got.unwrap_or_else(|e| panic!("{user} cannot read {name}: {e:#}"));
+        assert_eq!(got.name, name, "{user} read the fake");
+        let value = 1.0 + n as f64 / 10.0;
+        let set = client::set(&s, &robot, "controller.k_rho", &value.into(), short).await;
+        let now = client::get(&s, &robot, name, long).await.expect("read back");
+        if user == "operator" {
+            let set = set.unwrap_or_else(|e| panic!("the operator cannot set {name}: {e:#}"));
+            assert_eq!(k_rho(&set.param), Some(value));
+            assert_eq!(k_rho(&now), Some(value), "the operator's set did not take");
+            eventually("the change on log/param", || !inbox.with(name).is_empty()).await;
+            // Read-only for the operator too.
+            let ro = client::set(&s, &robot, "controller.dt_s", &1.0.into(), long).await;
+            let err = ro.expect_err("dt_s is read-only").to_string();
+            assert!(err.contains("read-only"), "{err}");
+        } else {
+            assert!(set.is_err(), "{user} set {name}: {set:?}");
+            assert_ne!(k_rho(&now), Some(value), "{user}'s set reached the controller");
+        }
+        s.close().await.unwrap();
+    }
+    let params = client::list(&observer, &robot, None, long).await.expect("list");
+    assert!(params.iter().all(|p| p.name.starts_with("controller.")), "{params:?}");
+    assert!(controller.is_running(), "the controller died:\n{}", controller.log());
+}

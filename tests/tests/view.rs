@@ -173,3 +173,98 @@ fn foxglove_sees_the_stack_and_steers_the_simulator_until_the_deadman() {
     })
     .unwrap();
 }
+
+/// Foxglove's Parameters panel, as the app speaks it: getParameters lists the running
+/// simulator's and controller's parameters, setParameters changes one (echoed with the value
+/// the node took), a refused one is an error status naming the parameter and the rule, and a
+/// change made elsewhere (`omni param set`) reaches the subscribed client.
+#[test]
+fn foxglove_parameters_are_the_nodes_runtime_parameters() {
+    omni_runtime::block_on(async {
+        let mut stack = Stack::new("view-param");
+        let port = free_port();
+        stack.node("simulator", &[]);
+        stack.node("controller", &[]);
+        stack.node("view", &["--port", &port.to_string(), "--http-port", "0"]);
+        let mut socket = connect(port).await;
+        let info = next(&mut socket, "serverInfo").await.expect("serverInfo is text");
+        let caps = info["capabilities"].as_array().unwrap();
+        assert!(caps.contains(&json!("parameters")), "{info}");
+        assert!(caps.contains(&json!("parametersSubscribe")), "{info}");
+        let send = |v: Value| Message::Text(v.to_string().into());
+
+        // Every parameter, once both nodes answer.
+        let name = "controller.gains.k_rho";
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let listed = 'listed: loop {
+            assert!(Instant::now() < deadline, "the nodes' parameters never came");
+            socket.send(send(json!({"op": "getParameters", "parameterNames": [], "id": "all"}))).await.unwrap();
+            loop {
+                let Ok(msg) = next(&mut socket, "parameterValues").await else { continue };
+                if msg["op"] == "parameterValues" && msg["id"] == "all" {
+                    let params = msg["parameters"].as_array().unwrap().clone();
+                    let has = |n: &str| params.iter().any(|p| p["name"] == n);
+                    if has(name) && has("simulator.slip.vx") {
+                        break 'listed params;
+                    }
+                    tokio::time::sleep(Duration::from_millis(200)).await;
+                    break;
+                }
+            }
+        };
+        let k_rho = listed.iter().find(|p| p["name"] == name).unwrap();
+        assert_eq!(k_rho["value"], 4.0, "{k_rho}");
+
+        socket.send(send(json!({"op": "subscribeParameterUpdates", "parameterNames": [name, "controller.limits.v_max_m_s"]}))).await.unwrap();
+        let set = json!({"op": "setParameters", "id": "s1", "parameters": [{"name": name, "value": 2.5, "type": "float64"}]});
+        socket.send(send(set)).await.unwrap();
+        let echoed = loop {
+            let Ok(msg) = next(&mut socket, "the set's echo").await else { continue };
+            if msg["op"] == "parameterValues" && msg["id"] == "s1" {
+                break msg;
+            }
+        };
+        assert_eq!(echoed["parameters"][0]["name"], name, "{echoed}");
+        assert_eq!(echoed["parameters"][0]["value"], 2.5, "{echoed}");
+
+        let bad = json!({"op": "setParameters", "id": "s2", "parameters": [{"name": name, "value": -1.0}]});
+        socket.send(send(bad)).await.unwrap();
+        let status = loop {
+            let Ok(msg) = next(&mut socket, "the refusal").await else { continue };
+            if msg["op"] == "status" {
+                break msg;
+            }
+        };
+        let text = status["message"].as_str().unwrap();
+        assert!(text.contains("controller.gains.k_rho = -1"), "{status}");
+        assert!(text.contains("must be a positive number"), "{status}");
+        assert_eq!(status["level"], 2, "an error: {status}");
+
+        // Set elsewhere, seen here: the change on log/param, published to the subscriber.
+        let mut args = vec!["param", "set", "controller.limits.v_max_m_s", "0.2"];
+        let common = stack.common_args();
+        args.extend(common.iter().map(String::as_str));
+        let (code, out, err) = omni_tests::run(&args, Duration::from_secs(20));
+        assert_eq!(code, Some(0), "{out}\n{err}");
+        let update = loop {
+            let Ok(msg) = next(&mut socket, "the update").await else { continue };
+            if msg["op"] == "parameterValues"
+                && msg["parameters"][0]["name"] == "controller.limits.v_max_m_s"
+            {
+                break msg;
+            }
+        };
+        assert_eq!(update["parameters"][0]["value"], 0.2, "{update}");
+        let get = json!({"op": "getParameters", "parameterNames": [name], "id": "g"});
+        socket.send(send(get)).await.unwrap();
+        let got = loop {
+            let Ok(msg) = next(&mut socket, "the value read back").await else { continue };
+            if msg["op"] == "parameterValues" && msg["id"] == "g" {
+                break msg;
+            }
+        };
+        assert_eq!(got["parameters"][0]["value"], 2.5, "the refused set changed it: {got}");
+        assert!(stack.proc("view").unwrap().is_running());
+    })
+    .unwrap();
+}

@@ -75,6 +75,7 @@ pub fn to_wire(msg: &AnyMessage) -> (Vec<u8>, &'static str) {
         AnyMessage::PoseEstimate(m) => wire(m),
         AnyMessage::LandmarkDetections(m) => wire(m),
         AnyMessage::LandmarkMapState(m) => wire(m),
+        AnyMessage::ParamChange(m) => wire(m),
     }
 }
 

@@ -57,6 +57,10 @@ fn schemas_are_draft07_without_refs() {
     assert_eq!(landmarks["maxItems"], 64, "{landmarks}");
     assert_eq!(landmarks["items"]["properties"]["x_m"]["type"], "number", "{landmarks}");
     assert_eq!(map["properties"]["counts"]["properties"]["rejected"]["type"], "integer", "{map}");
+    let param = json_schema_for("omni.ParamChange").unwrap();
+    for field in ["node", "name", "value", "previous"] {
+        assert_eq!(param["properties"][field]["type"], "string", "{param}");
+    }
     assert!(json_schema_for("omni.Nope").is_none());
 }
 
@@ -119,6 +123,16 @@ fn json_round_trip_gives_the_exact_wire_bytes() {
                 covariance: [1.0e-4, -2.5e-5, 3.0e-4],
                 detections: 8,
             }],
+        }
+        .into(),
+        omni_protocol::ParamChange {
+            header: Header::new(5, 1_300_000_000),
+            ..omni_protocol::ParamChange::new(
+                "controller",
+                "controller.mode",
+                "\"boost ✓\"",
+                "{\"a\":[1.5,null]}",
+            )
         }
         .into(),
     ];

@@ -159,6 +159,13 @@ impl Controller {
         &self.params
     }
 
+    /// New (validated) parameters from the next step on, set at runtime: the goal, the pose
+    /// and what the law remembers (the last output, for the acceleration limit) are kept.
+    /// `dt_s` and `wrap_angles` are read-only ([`ControllerParams::read_only`]).
+    pub fn set_params(&mut self, params: ControllerParams) {
+        self.params = params;
+    }
+
     pub fn goal(&self) -> Option<&Goal> {
         self.goal.as_ref()
     }

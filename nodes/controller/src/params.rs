@@ -1,6 +1,7 @@
 //! The controller's parameters (`configs/controller/*.toml`) and their validation.
 
 use omni_mecanum::config::{Invalid, Validate};
+use omni_mecanum::params::ReadOnly;
 use serde::{Deserialize, Serialize};
 
 /// The gains of the law.
@@ -135,6 +136,17 @@ fn non_negative(key: &str, v: f64) -> Result<(), Invalid> {
         Ok(())
     } else {
         Err(Invalid::new(key, format!("must be a number >= 0, got {v}")))
+    }
+}
+
+impl ControllerParams {
+    /// What `omni param set` may not change while the controller runs: the period (the loop
+    /// and the drive's arrival floor are sized by it at the start) and the form of the law.
+    pub fn read_only() -> Vec<ReadOnly> {
+        vec![
+            ReadOnly { pattern: "dt_s", why: "the control period the loop was started with" },
+            ReadOnly { pattern: "wrap_angles", why: "the form of the law, chosen at the start" },
+        ]
     }
 }
 

@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use anyhow::Result;
 use omni_mecanum::Slowest;
+use omni_mecanum::params::ParamTable;
 use omni_protocol::{
     BridgeStatus, EStop, EStopRelease, Goal, GoalStatus, Header, PoseEstimate, SourceName, Twist2,
     TwistCmd,
@@ -37,6 +38,8 @@ pub async fn run(node: &Node, params: ControllerParams, slowest: Slowest) -> Res
             "the drive's slowest motion (its dead zones) widens the arrival band"
         );
     }
+    let table = ParamTable::new(node.name(), params, ControllerParams::read_only());
+    let mut tunables = omni_runtime::params::serve(node, table).await?;
     let mut goals = node.latest::<Goal>().await?;
     let mut poses = node.latest::<PoseEstimate>().await?;
     let mut estops = node.subscriber::<EStop>().await?;
@@ -54,6 +57,7 @@ pub async fn run(node: &Node, params: ControllerParams, slowest: Slowest) -> Res
         tokio::select! {
             _ = &mut shutdown => break,
             Some(goal) = goals.changed() => controller.on_goal(&goal.msg),
+            Some(params) = tunables.changed() => controller.set_params(params),
             Some(pose) = poses.changed() => controller.on_pose(&pose.msg, clock.at_s(pose.received)),
             Some(_) = estops.recv() => controller.on_estop(true),
             Some(_) = releases.recv() => controller.on_estop(false),

@@ -3,6 +3,7 @@
 //! with why), so an empty table is the default filter.
 
 use omni_mecanum::config::{Invalid, Validate};
+use omni_mecanum::params::ReadOnly;
 use serde::{Deserialize, Serialize};
 
 use crate::SlamConfig;
@@ -170,6 +171,19 @@ impl Validate for EkfConfig {
 pub struct FilterConfig {
     pub ekf: EkfConfig,
     pub slam: SlamConfig,
+}
+
+impl FilterConfig {
+    /// What `omni param set` may not change while the estimator runs: SLAM's numbers (the
+    /// map's size and how landmarks join it) and the sizes of the buffers, allocated at the
+    /// start.
+    pub fn read_only() -> Vec<ReadOnly> {
+        vec![
+            ReadOnly { pattern: "slam", why: "the map's structure, set at the start" },
+            ReadOnly { pattern: "ekf.history_len", why: "a buffer allocated at the start" },
+            ReadOnly { pattern: "ekf.measurements_len", why: "a buffer allocated at the start" },
+        ]
+    }
 }
 
 impl Validate for FilterConfig {

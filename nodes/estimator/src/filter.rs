@@ -53,6 +53,14 @@ impl Filter {
         }
     }
 
+    /// Other numbers from now on, the state kept ([`crate::Estimator::set_ekf`]).
+    pub fn set_config(&mut self, cfg: EkfConfig) {
+        match self {
+            Filter::Localize(f) => f.set_config(cfg),
+            Filter::Slam(s) => s.set_config(cfg),
+        }
+    }
+
     pub fn on_measurements(&mut self, capture_s: f64, now_s: Option<f64>, ms: &[Measurement]) {
         match self {
             Filter::Localize(f) => f.on_measurements(capture_s, now_s, ms),

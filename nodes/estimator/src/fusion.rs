@@ -108,6 +108,11 @@ impl Fusion {
         &self.cfg
     }
 
+    /// Other numbers from now on; the belief and the history kept.
+    pub fn set_config(&mut self, cfg: EkfConfig) {
+        self.cfg = cfg;
+    }
+
     pub fn belief(&self) -> &Belief {
         &self.belief
     }

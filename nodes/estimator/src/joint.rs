@@ -80,6 +80,11 @@ impl Joint {
         &self.cfg
     }
 
+    /// Other numbers from now on; the state kept.
+    pub fn set_config(&mut self, cfg: EkfConfig) {
+        self.cfg = cfg;
+    }
+
     /// Starts again at `pose` (uncertain by `cov`, else the configured initial), no map.
     pub fn restart(&mut self, pose: Pose2, cov: Option<Matrix3<f64>>) {
         let mut b =

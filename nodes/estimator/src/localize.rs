@@ -5,7 +5,9 @@ use omni_landmarks::{CameraMount, LandmarkMap};
 use omni_protocol::PoseEstimate;
 
 use crate::filter::Filter;
-use crate::{EkfConfig, Estimator, Fusion, LandmarkCounts, Measurement, Slam, SlamConfig};
+use crate::{
+    EkfConfig, Estimator, FilterConfig, Fusion, LandmarkCounts, Measurement, Slam, SlamConfig,
+};
 
 impl Estimator {
     /// The EKF's numbers (a validated [`EkfConfig`]); call before any sample (it starts the
@@ -19,6 +21,23 @@ impl Estimator {
             }
         };
         self
+    }
+
+    /// The numbers it runs with, as a `configs/estimator/*.toml` has them (SLAM's defaults
+    /// when not mapping).
+    pub fn filter_config(&self) -> FilterConfig {
+        let slam = match &self.filter {
+            Filter::Slam(s) => s.slam_config(),
+            Filter::Localize(_) => SlamConfig::default(),
+        };
+        FilterConfig { ekf: *self.filter.config(), slam }
+    }
+
+    /// New EKF numbers (validated) from the next sample on, set at runtime: unlike
+    /// [`Estimator::with_ekf`], the belief, the history and SLAM's map are kept. The buffer
+    /// sizes are read-only ([`FilterConfig::read_only`]): this keeps the buffers as they are.
+    pub fn set_ekf(&mut self, cfg: EkfConfig) {
+        self.filter.set_config(cfg);
     }
 
     /// Localizes against `map` (landmarks of known pose), seen by the camera on `mount`.

@@ -15,12 +15,13 @@
 use std::time::Duration;
 
 use anyhow::Result;
+use omni_mecanum::params::ParamTable;
 use omni_protocol::codec::Message as _;
 use omni_protocol::{LandmarkDetections, LandmarkMapState, Pose2, PoseEstimate, WheelState};
 use omni_runtime::{Delivery, History, Node, Received, Recovery};
 use tracing::{info, warn};
 
-use crate::{Estimator, MapPacer, MapResumed, Measurement};
+use crate::{Estimator, FilterConfig, MapPacer, MapResumed, Measurement};
 
 /// Where the estimator starts.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -101,6 +102,8 @@ pub async fn run(node: &Node, estimator: &mut Estimator, start: Start) -> Result
         }
     };
     let poses = node.advanced_publisher::<PoseEstimate>().await?;
+    let table = ParamTable::new(node.name(), estimator.filter_config(), FilterConfig::read_only());
+    let mut tunables = omni_runtime::params::serve(node, table).await?;
     let mut detections = node.subscriber::<LandmarkDetections>().await?;
     let maps = match estimator.uses_landmarks() {
         true => Some(node.publisher::<LandmarkMapState>().await?),
@@ -137,6 +140,10 @@ pub async fn run(node: &Node, estimator: &mut Estimator, start: Start) -> Result
                 continue;
             }
             d = wheels.recv() => match d { Some(d) => d, None => return Ok(()) },
+            Some(filter) = tunables.changed() => {
+                estimator.set_ekf(filter.ekf);
+                continue;
+            }
             frame = detections.recv() => {
                 let Some(frame) = frame else { return Ok(()) };
                 if !estimator.uses_landmarks() {

@@ -168,6 +168,12 @@ impl Slam {
         self.committed.config()
     }
 
+    /// Other numbers from now on; the map and what is pending kept.
+    pub fn set_config(&mut self, cfg: EkfConfig) {
+        self.committed.set_config(cfg);
+        self.head.set_config(cfg);
+    }
+
     pub fn slam_config(&self) -> SlamConfig {
         self.slam
     }

@@ -25,6 +25,7 @@ pub mod frames;
 pub mod intake;
 pub mod kinematics;
 pub mod lag;
+pub mod params;
 pub mod rng;
 pub mod robot;
 pub mod safety;

@@ -1,7 +1,13 @@
 //! How the bridge drives the link: its configuration, and [`LinkPacer`], the model of the
 //! serial transmit queue the pacing decides on.
 
+use std::collections::BTreeMap;
+
+use omni_mecanum::config::{Invalid, Validate};
+use omni_mecanum::params::ReadOnly;
+use omni_mecanum::robot::{RobotConfig, Safety, SourceConfig};
 use omni_megapi::wire;
+use serde::{Deserialize, Serialize};
 
 /// How the bridge drives the link.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -27,6 +33,70 @@ pub struct BridgeConfig {
     pub reopen_max_s: f64,
     /// Ask the firmware for its version after each (re)open.
     pub request_version: bool,
+}
+
+/// The bridge's runtime parameters (`omni param`, `param/motor-bridge/*`): how often it
+/// repeats the duties and reports the wheels, settable; robot.toml's `[safety]` and
+/// `[sources]`, listed so they can be read, and read-only ([`BridgeParams::read_only`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BridgeParams {
+    /// [`BridgeConfig::keepalive_s`], seconds; 0: never.
+    pub keepalive_s: f64,
+    /// [`BridgeConfig::state_period_s`], seconds.
+    pub state_period_s: f64,
+    /// [`BridgeConfig::idle_state_period_s`], seconds.
+    pub idle_state_period_s: f64,
+    pub safety: Safety,
+    pub sources: BTreeMap<String, SourceConfig>,
+}
+
+impl BridgeParams {
+    pub fn new(config: &BridgeConfig, robot: &RobotConfig) -> Self {
+        Self {
+            keepalive_s: config.keepalive_s.unwrap_or(0.0),
+            state_period_s: config.state_period_s,
+            idle_state_period_s: config.idle_state_period_s,
+            safety: robot.safety,
+            sources: robot.sources.clone(),
+        }
+    }
+
+    /// Safety limits are never changed at runtime: a stop that a parameter could loosen is
+    /// not a safety limit (DESIGN.md section 7).
+    pub fn read_only() -> Vec<ReadOnly> {
+        vec![
+            ReadOnly { pattern: "safety", why: "a safety limit" },
+            ReadOnly { pattern: "sources", why: "the command arbitration, a safety rule" },
+        ]
+    }
+
+    pub fn apply_to(&self, config: &mut BridgeConfig) {
+        config.keepalive_s = (self.keepalive_s > 0.0).then_some(self.keepalive_s);
+        config.state_period_s = self.state_period_s;
+        config.idle_state_period_s = self.idle_state_period_s;
+    }
+}
+
+impl Validate for BridgeParams {
+    fn validate(&self) -> Result<(), Invalid> {
+        let within = |key: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(Invalid::new(key, format!("must be {lo} to {hi} s, got {v}")))
+            }
+        };
+        if self.keepalive_s != 0.0 {
+            // Faster than a duty update takes on the link, it would be all the link did.
+            within("keepalive_s", self.keepalive_s, 0.01, 10.0)
+                .map_err(|e| Invalid::new(e.key, format!("{} (or 0: never)", e.message)))?;
+        }
+        within("state_period_s", self.state_period_s, 0.005, 1.0)?;
+        within("idle_state_period_s", self.idle_state_period_s, self.state_period_s, 5.0).map_err(
+            |e| Invalid::new(e.key, format!("{}: no faster than state_period_s", e.message)),
+        )
+    }
 }
 
 impl Default for BridgeConfig {

@@ -28,7 +28,7 @@ use omni_mecanum::{
 use omni_megapi::wire;
 use omni_protocol::{Twist2, Wheel};
 
-pub use crate::config::{BridgeConfig, LinkPacer};
+pub use crate::config::{BridgeConfig, BridgeParams, LinkPacer};
 
 mod frames;
 mod report;
@@ -130,6 +130,12 @@ impl BridgeCore {
 
     pub fn config(&self) -> &BridgeConfig {
         &self.config
+    }
+
+    /// The keepalive and the state periods of `params` from now on (set at runtime); the
+    /// safety limits are the gate's, fixed at the start.
+    pub fn set_params(&mut self, params: &BridgeParams) {
+        params.apply_to(&mut self.config);
     }
 
     pub fn model(&self) -> &DriveModel {

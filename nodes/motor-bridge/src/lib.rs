@@ -20,6 +20,6 @@ pub mod latch;
 pub mod serial;
 pub mod shell;
 
-pub use crate::core::{BridgeConfig, BridgeCore, WheelReport};
+pub use crate::core::{BridgeConfig, BridgeCore, BridgeParams, WheelReport};
 pub use serial::SerialBridge;
 pub use shell::BridgeSetup;

@@ -189,6 +189,11 @@ impl SerialBridge {
         self.input(|core, _| core.release(), received).unwrap_or(false)
     }
 
+    /// Runtime parameters ([`BridgeCore::set_params`]), taken at the timer's next wake-up.
+    pub fn set_params(&self, params: &crate::BridgeParams) {
+        self.input(|core, _| core.set_params(params), Instant::now());
+    }
+
     /// Whether the wheels are told to turn now.
     pub fn moving(&self) -> bool {
         self.shared.lock().core.report().duty != [0; 4]

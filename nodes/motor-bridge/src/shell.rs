@@ -12,12 +12,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
+use omni_mecanum::params::ParamTable;
 use omni_mecanum::{Heard, RobotConfig, SafetyGate};
 use omni_protocol::{BridgeStatus, Header, WheelState};
 use omni_runtime::{Node, RateLimit};
 use tracing::{info, warn};
 
-use crate::core::{BridgeConfig, BridgeCore, WheelReport};
+use crate::core::{BridgeConfig, BridgeCore, BridgeParams, WheelReport};
 use crate::fault::{self, Fault};
 use crate::latch::LatchStore;
 use crate::serial::{self, Report, SerialBridge};
@@ -118,12 +119,20 @@ pub async fn run(node: &Node, setup: BridgeSetup) -> Result<()> {
         .await?
     };
 
+    let table = ParamTable::new(
+        node.name(),
+        BridgeParams::new(&setup.config, &setup.robot),
+        BridgeParams::read_only(),
+    );
+    let mut tunables = omni_runtime::params::serve(node, table).await?;
+
     let shutdown = omni_runtime::shutdown_signal();
     tokio::pin!(shutdown);
     let fail_publish = AtomicBool::new(fault == Some(Fault::PublishFails));
     let why = loop {
         tokio::select! {
             why = &mut shutdown => break why,
+            Some(params) = tunables.changed() => bridge.set_params(&params),
             report = reports.recv() => {
                 let Some((report, stamp_ns)) = report else { break "bridge stopped" };
                 if matches!(&report, Report::Wheels(r) if r.duty != [0; 4])

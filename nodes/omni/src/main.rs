@@ -45,6 +45,8 @@ enum Command {
     Estop(operate::estop::EstopArgs),
     /// Keyboard teleop: hold keys to move, e = e-stop; zero 0.25 s after the last key.
     Teleop(operate::teleop::Args),
+    /// Runtime parameters of the running nodes: list, get, set (checked, logged, --write).
+    Param(operate::param::Args),
     /// A MegaPi on a pseudo-terminal, for running the bridge without a board.
     MegapiEmulator(node::megapi_emulator::Args),
 
@@ -87,6 +89,7 @@ fn main() -> ExitCode {
         Command::Drive(a) => operate::drive::run(a),
         Command::Estop(a) => operate::estop::run_estop(a),
         Command::Teleop(a) => operate::teleop::run(a),
+        Command::Param(a) => operate::param::run(a),
         Command::MegapiEmulator(a) => node::megapi_emulator::run(a),
         Command::Topics(a) => inspect::topics::run(a),
         Command::Echo(a) => inspect::echo::run(a),

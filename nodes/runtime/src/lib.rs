@@ -20,6 +20,7 @@ pub mod clock;
 pub mod liveliness;
 pub mod logging;
 mod node;
+pub mod params;
 pub mod pubsub;
 pub mod qos;
 pub mod session;

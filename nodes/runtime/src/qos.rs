@@ -69,6 +69,12 @@ impl Qos {
             | Topic::StatePose
             | Topic::SimTruth
             | Topic::StateMap => Qos::STATE,
+            // A parameter change is a discrete event, like a goal: reliable and never dropped
+            // (`COMMAND`'s "the next one supersedes it" does not hold: the next change may be
+            // of another parameter, and the recording must hold every one), at the default
+            // priority (`ESTOP`'s RealTime is the e-stop's alone: a log line must never get
+            // ahead of it). `STATE`'s QoS, but no state stream: no [`Recovery`] cache.
+            Topic::LogParam => Qos::STATE,
         }
     }
 
@@ -138,6 +144,7 @@ mod tests {
         assert_eq!(Qos::of_key("somewhere/else"), Qos::STATE);
         assert_eq!(Qos::of_key("omni/r1/sense/landmarks"), Qos::SENSE);
         assert_eq!(Qos::of_key("omni/r1/sense/image").priority, Priority::DataLow);
+        assert_eq!(Qos::of_key("omni/r1/log/param"), Qos::STATE);
     }
 
     #[test]
@@ -149,5 +156,6 @@ mod tests {
         }
         assert_eq!(Recovery::of(Topic::StateWheels).map(|r| r.cache_samples()), Some(300));
         assert_eq!(Recovery::of(Topic::CmdTwist), None);
+        assert_eq!(Recovery::of(Topic::LogParam), None, "a parameter change is an event");
     }
 }

@@ -28,6 +28,9 @@ pub struct SimStep {
 /// The simulator node's core: intake + drive mapping (as the bridge) + plant.
 #[derive(Debug, Clone)]
 pub struct SimulatorCore {
+    /// What the plant is built on, for [`SimulatorCore::set_plant_config`].
+    robot: RobotConfig,
+    plant_config: PlantConfig,
     intake: Intake,
     plant: Plant,
     /// What the wheels were told at the previous [`SimulatorCore::advance`] (real-time use).
@@ -39,9 +42,23 @@ pub struct SimulatorCore {
 }
 
 impl SimulatorCore {
+    /// The plant's figures it runs with.
+    pub fn plant_config(&self) -> &PlantConfig {
+        &self.plant_config
+    }
+
+    /// Other (validated) plant figures from the next step on, set at runtime
+    /// ([`Plant::reconfigure`]).
+    pub fn set_plant_config(&mut self, config: PlantConfig) {
+        self.plant.reconfigure(&self.robot, &config);
+        self.plant_config = config;
+    }
+
     pub fn new(robot: &RobotConfig, plant: &PlantConfig, initial: Pose2) -> Self {
         let gate = SafetyGate::new(robot.drive_model(), robot.safety, &robot.sources);
         Self {
+            robot: robot.clone(),
+            plant_config: *plant,
             intake: Intake::new(gate),
             plant: Plant::new(robot, plant, initial),
             applied: DriveOutput::STOP,

@@ -141,6 +141,20 @@ impl Default for PlantConfig {
     }
 }
 
+impl PlantConfig {
+    /// What `omni param set` may not change while the simulator runs: the seed (the noise
+    /// stream is already running), the true geometry and the camera (the renderer and the
+    /// camera's schedule are built from them at the start).
+    pub fn read_only() -> Vec<omni_mecanum::params::ReadOnly> {
+        use omni_mecanum::params::ReadOnly;
+        vec![
+            ReadOnly { pattern: "seed", why: "the noise stream started with it" },
+            ReadOnly { pattern: "geometry", why: "the robot the simulation was built on" },
+            ReadOnly { pattern: "camera", why: "the camera the simulation was built with" },
+        ]
+    }
+}
+
 impl Validate for PlantConfig {
     fn validate(&self) -> Result<(), Invalid> {
         let finite_in = |key: &str, v: f64, lo: f64, hi: f64, what: &str| {
@@ -249,6 +263,13 @@ impl Plant {
             omega: [0.0; 4],
             pose: initial,
         }
+    }
+
+    /// The plant `config` describes from now on (set at runtime): where it is, how fast its
+    /// wheels turn and its noise stream are kept.
+    pub fn reconfigure(&mut self, robot: &RobotConfig, config: &PlantConfig) {
+        let (omega, rng) = (self.omega, self.rng.clone());
+        *self = Self { omega, rng, ..Plant::new(robot, config, self.pose) };
     }
 
     /// The true pose.

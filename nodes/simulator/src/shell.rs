@@ -23,6 +23,7 @@ use std::time::Duration;
 
 use anyhow::Result;
 use omni_mecanum::StatusPacer;
+use omni_mecanum::params::ParamTable;
 use omni_protocol::{
     BridgeStatus, Header, IMAGE_ENCODING, LandmarkDetections, LandmarkMapState, Pose2,
     PoseEstimate, Topic, WheelState,
@@ -30,7 +31,7 @@ use omni_protocol::{
 use omni_runtime::{Node, RateLimit, RawPublisher};
 use omni_tags::mailbox::Newest;
 
-use crate::{FrameClock, Renderer, SimulatorCore};
+use crate::{FrameClock, PlantConfig, Renderer, SimulatorCore};
 
 /// Refused commands are logged at most this often.
 const WARN_EVERY: Duration = Duration::from_secs(2);
@@ -59,6 +60,8 @@ pub async fn run(
         Some(_) => Some(node.publisher::<LandmarkDetections>().await?),
         None => None,
     };
+    let table = ParamTable::new(node.name(), *core.plant_config(), PlantConfig::read_only());
+    let mut tunables = omni_runtime::params::serve(node, table).await?;
     let core = Arc::new(Mutex::new(core));
     let woken = Arc::new(tokio::sync::Notify::new());
     let prefix = format!("omni/{}/", node.robot());
@@ -95,6 +98,10 @@ pub async fn run(
             () = tokio::time::sleep_until(next) => {}
             // A command while parked: back to full rate at once if it moves the wheels.
             () = woken.notified(), if idle => woke_early = true,
+            Some(config) = tunables.changed() => {
+                lock(&core).set_plant_config(config);
+                continue;
+            }
         }
         let now_s = clock.now_s();
         // The wheel state and the truth are stamped with this instant, the one the plant is

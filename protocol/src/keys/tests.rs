@@ -81,3 +81,15 @@ fn command_line_keys() {
         assert_eq!(Topic::from_alias(alias), Some(topic));
     }
 }
+
+#[test]
+fn param_changes_have_their_own_key() {
+    let robot = RobotName::new("rb5-01").unwrap();
+    assert_eq!(robot.key(Topic::LogParam).to_string(), "omni/rb5-01/log/param");
+    let key = "omni/rb5-01/log/param".parse::<Key>().unwrap();
+    assert_eq!(key, Key { robot: robot.clone(), topic: Topic::LogParam, source: None });
+    assert!(!Topic::LogParam.per_source());
+    assert_eq!(Topic::parse("log/param"), Some(Topic::LogParam));
+    assert_eq!(key_arg("param", RobotScope::One(&robot)).unwrap(), "omni/rb5-01/log/param");
+    assert!("omni/rb5-01/log/param/controller".parse::<Key>().is_err());
+}

@@ -180,8 +180,31 @@ pub fn human(msg: &AnyMessage) -> String {
                 marks.join(", ")
             )
         }
+        // `controller.gains.k_rho = 1.5 (was 4.0)`: the values are JSON text, shown as they
+        // are (a string with its quotes).
+        AnyMessage::ParamChange(m) => {
+            format!(
+                "{} = {} (was {})",
+                one_line(&m.name),
+                one_line(&m.value),
+                one_line(&m.previous)
+            )
+        }
     };
     format!("seq={seq} {body}")
+}
+
+/// `text` with its control characters escaped (`\n`, `\u{1b}`), so it cannot break the line.
+fn one_line(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        if c.is_control() {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out
 }
 
 /// One JSON line: `key`, `received_ns`, `type`, then the fields of the Rust type in order.
@@ -343,5 +366,16 @@ mod tests {
             "seq=2 slam used=40 rejected=2 unknown=1 too_late=0 \
              [id 4 x=1.500 y=-0.250 yaw=3.1416 (180.0°) sd=0.020 seen=38]"
         );
+    }
+
+    #[test]
+    fn a_param_change_reads_as_name_value_and_what_it_was() {
+        use omni_protocol::{Header, ParamChange};
+        let change = ParamChange::new("controller", "controller.gains.k_rho", "1.5", "4.0");
+        let msg: AnyMessage = ParamChange { header: Header::new(4, 9), ..change }.into();
+        assert_eq!(human(&msg), "seq=4 controller.gains.k_rho = 1.5 (was 4.0)");
+        let msg: AnyMessage =
+            ParamChange::new("motor-bridge", "bridge.mode", "\"boost\"\n", "\"normal\"").into();
+        assert_eq!(human(&msg), r#"seq=0 bridge.mode = "boost"\n (was "normal")"#);
     }
 }

@@ -2,4 +2,5 @@
 
 pub mod drive;
 pub mod estop;
+pub mod param;
 pub mod teleop;

@@ -16,6 +16,7 @@
 
 pub mod core;
 pub mod http;
+pub mod params;
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -27,7 +28,9 @@ use anyhow::{Context as _, Result};
 use foxglove::messages::{FrameTransform, PoseInFrame, SceneUpdate};
 use foxglove::websocket::{Capability, Client, ClientChannel, ServerListener};
 use foxglove::{Channel, ChannelBuilder, PartialMetadata, RawChannel, Schema, WebSocketServer};
-use omni_protocol::{EStop, EStopRelease, Header, SourceName, Twist2, TwistCmd};
+use omni_protocol::{
+    EStop, EStopRelease, Header, ParamChange, SourceName, Topic, Twist2, TwistCmd,
+};
 use omni_runtime::clock::wall_ns;
 use omni_runtime::{CommonArgs, Node, RateLimit};
 use tokio::sync::mpsc;
@@ -179,6 +182,11 @@ async fn shell(node: &Node, args: &Args, mut view: ViewCore) -> Result<()> {
         .capabilities([Capability::ClientPublish])
         .supported_encodings(["json"])
         .listener(Arc::new(Listener { events: events_tx }))
+        .parameter_handler(Arc::new(params::Parameters {
+            session: node.session().clone(),
+            robot: node.robot().to_string(),
+            runtime: tokio::runtime::Handle::current(),
+        }))
         .start()
         .await
         .map_err(|e| BadInput(format!("--bind {} --port {}: {e}", args.bind, args.port)))?;
@@ -222,6 +230,7 @@ async fn shell(node: &Node, args: &Args, mut view: ViewCore) -> Result<()> {
         .await?
     };
     info!("watching {key}");
+    let change_key = node.robot().key(Topic::LogParam).to_string();
     let started = Instant::now();
     let mut channels: BTreeMap<String, Arc<RawChannel>> = BTreeMap::new();
     let mut tick = tokio::time::interval(TICK);
@@ -234,6 +243,15 @@ async fn shell(node: &Node, args: &Args, mut view: ViewCore) -> Result<()> {
             _ = &mut shutdown => break Ok(()),
             Some((key, encoding, payload, received)) = samples.recv() => {
                 let now_s = received.saturating_duration_since(started).as_secs_f64();
+                // A parameter changed (by anyone): every client's Parameters panel follows.
+                if key == change_key
+                    && let Some(p) = omni_protocol::decode::<ParamChange>(&payload)
+                        .ok()
+                        .as_ref()
+                        .and_then(params::change_to_parameter)
+                {
+                    server.publish_parameter_values(vec![p]);
+                }
                 match omni_bag::json::sample_to_json(&encoding, &payload) {
                     Ok(sample) => view.on_sample(&key, &sample, now_s, wall_ns()),
                     Err(e) => {
