@@ -71,3 +71,46 @@ fn with_a_map_the_demo_plot_draws_the_tags_the_camera_and_the_covariance() {
     // The ellipses' colour: the legend's and one a second of the estimator's `state/pose`.
     assert!(svg.matches("stroke=\"#9467BD\"").count() > 3, "too few covariance ellipses");
 }
+
+/// `omni demo --robots 3`: three robots on one router, each its own four node processes and
+/// its own shifted course; each finishes, and the JSON says so robot by robot.
+#[test]
+fn three_robots_share_one_router_and_each_finishes_its_own_course() {
+    let prefix = unique_robot("fleet").replace('-', "_");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let plot = workspace().join("target").join("omni-tests").join(format!("{prefix}.svg"));
+    std::fs::create_dir_all(plot.parent().unwrap()).unwrap();
+    let args = [
+        "demo",
+        "--robots",
+        "3",
+        "--json",
+        "--no-record",
+        "--course",
+        "tests/data/short-course.toml",
+        "--plot",
+        plot.to_str().unwrap(),
+        "--robot",
+        &prefix,
+        "--connect",
+        &endpoint,
+    ];
+    let (code, out, err) = run(&args, Duration::from_secs(180));
+    assert_eq!(code, Some(0), "omni demo --robots 3 failed:\n{out}\n{err}");
+    let v: serde_json::Value = serde_json::from_str(out.trim()).expect("one JSON object");
+    let robots = v["robots"].as_array().expect("one entry per robot");
+    let names: Vec<&str> = robots.iter().map(|r| r["robot"].as_str().unwrap()).collect();
+    assert_eq!(names, [format!("{prefix}1"), format!("{prefix}2"), format!("{prefix}3")]);
+    let mut first_goals = Vec::new();
+    for r in robots {
+        let waypoints = r["waypoints"].as_array().unwrap();
+        assert!(waypoints.iter().all(|w| w["reached"] == true), "{r}");
+        first_goals.push(waypoints[0]["goal"].clone());
+    }
+    // Shifted apart: no two robots were sent to the same place (exit 0: every one finished).
+    assert_ne!(first_goals[0], first_goals[1]);
+    assert_ne!(first_goals[1], first_goals[2]);
+    let svg = std::fs::read_to_string(&plot).unwrap_or_default();
+    assert!(svg.contains("3 robots"), "the plot's title names the fleet");
+    let _ = std::fs::remove_file(&plot);
+}

@@ -66,7 +66,17 @@ fn foxglove_sees_the_stack_and_steers_the_simulator_until_the_deadman() {
         let subscribe = json!({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": truth["id"]}]});
         socket.send(Message::Text(subscribe.to_string().into())).await.unwrap();
         let pose_x = loop {
-            if let Err(frame) = next(&mut socket, "a sim/truth message").await {
+            let got = tokio::time::timeout(Duration::from_secs(20), socket.next()).await;
+            let Ok(Some(Ok(got))) = got else {
+                let log = stack.proc("view").unwrap().log();
+                panic!("no sim/truth message within 20 s: {got:?}\nthe view:\n{log}");
+            };
+            let got = match got {
+                Message::Text(t) => Ok(serde_json::from_str::<Value>(&t).unwrap()),
+                Message::Binary(b) => Err(b.to_vec()),
+                _ => continue,
+            };
+            if let Err(frame) = got {
                 assert_eq!(frame[0], 1, "a message-data frame");
                 assert_eq!(u32::from_le_bytes(frame[1..5].try_into().unwrap()), 7);
                 let msg: Value = serde_json::from_slice(&frame[13..]).unwrap();

@@ -25,6 +25,11 @@
 //! independently. [`Lockstep::with_rendered_camera`] puts the real detector in the camera's
 //! place: each image is rendered from the true pose and its tags found in the pixels
 //! (`omni-tags`, as `omni tags` does), on the same frame clock and latency.
+//!
+//! [`seed`] is not part of the stack: the seed's own simulation algorithm, transcribed, the
+//! reference seed mode is tested against and `omni bench sim` measures against.
+
+pub mod seed;
 
 use omni_controller::{Controller, ControllerParams};
 use omni_estimator::{EkfConfig, Estimator, LandmarkCounts, Measurement, SlamConfig};

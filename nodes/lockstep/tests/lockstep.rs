@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
+use omni_lockstep::seed::RobotSimulator;
 use omni_lockstep::{Localization, Lockstep, Outcome, Setup, StepRow};
 use omni_mecanum::config::load;
 use omni_mecanum::{RobotConfig, wrap_angle};
@@ -35,115 +36,6 @@ fn run(setup: &Setup) -> (Outcome, Vec<StepRow>) {
     assert!(outcome.completed, "the course did not finish: {outcome:?}");
     assert_eq!(outcome.refused, Some(0));
     (outcome, rows)
-}
-
-/// The seed's `RobotSimulator` (mpi_openloop_ctrl.py), transcribed line by line: `move_to`
-/// (rho, alpha, beta, its clamps), `move` (world velocity into the robot frame through
-/// `np.linalg.inv(R)`, then 100 Euler sub-steps with the heading normalised to [-2pi, 2pi]) and
-/// `_visualize_simulation`'s loop and arrival test.
-struct RobotSimulator {
-    x: f64,
-    y: f64,
-    theta: f64,
-    dt: f64,
-    k_rho: f64,
-    k_alpha: f64,
-    k_beta: f64,
-    v_max: f64,
-    omega_max: f64,
-    v_min: f64,
-    omega_min: f64,
-    target_range_x: f64,
-    target_range_y: f64,
-    target_range_theta: f64,
-}
-
-impl RobotSimulator {
-    fn new() -> Self {
-        use std::f64::consts::PI;
-        Self {
-            x: 0.0,
-            y: 0.0,
-            theta: 0.0,
-            dt: 0.05,
-            k_rho: 2.0,
-            k_alpha: 1.0,
-            k_beta: 1.0,
-            v_max: 0.30,
-            omega_max: 40.0 * PI / 180.0,
-            v_min: 0.10,
-            omega_min: 0.0 * PI / 180.0,
-            target_range_x: 0.20,
-            target_range_y: 0.20,
-            target_range_theta: 0.3,
-        }
-    }
-
-    fn mv(&mut self, vx: f64, vy: f64, omega: f64) {
-        use std::f64::consts::PI;
-        let dt = self.dt;
-        // R = [[cos, -sin], [sin, cos]]; R = inv(R); v_robot = R v
-        let (c, s) = (self.theta.cos(), self.theta.sin());
-        let det = c * c + s * s;
-        let v_robot = [(c * vx + s * vy) / det, (-s * vx + c * vy) / det];
-        let division = 100;
-        for _ in 0..division {
-            let (c, s) = (self.theta.cos(), self.theta.sin());
-            let real = [c * v_robot[0] - s * v_robot[1], s * v_robot[0] + c * v_robot[1]];
-            self.x += real[0] * dt / division as f64;
-            self.y += real[1] * dt / division as f64;
-            self.theta += omega * dt / division as f64;
-            if self.theta > 2.0 * PI {
-                self.theta -= 2.0 * PI;
-            } else if self.theta < -2.0 * PI {
-                self.theta += 2.0 * PI;
-            }
-        }
-    }
-
-    fn move_to(&mut self, goal_x: f64, goal_y: f64, goal_theta: f64) {
-        let error_x = goal_x - self.x;
-        let error_y = goal_y - self.y;
-        let direction = error_y.atan2(error_x);
-        let alpha = direction - self.theta;
-        let beta = goal_theta - direction;
-        let rho = (error_x.powi(2) + error_y.powi(2)).sqrt();
-        let mut v = self.k_rho * rho;
-        let mut omega = self.k_alpha * alpha + self.k_beta * beta;
-        if v.abs() > self.v_max {
-            v = if v > 0.0 { self.v_max } else { -self.v_max };
-        } else if v.abs() < self.v_min {
-            v = if v > 0.0 { self.v_min } else { -self.v_min };
-        }
-        if omega.abs() > self.omega_max {
-            omega = if omega > 0.0 { self.omega_max } else { -self.omega_max };
-        } else if omega.abs() < self.omega_min {
-            omega = if omega > 0.0 { self.omega_min } else { -self.omega_min };
-        }
-        self.mv(v * direction.cos(), v * direction.sin(), omega);
-    }
-
-    /// Per waypoint: the number of `move_to` calls, and the pose at arrival.
-    fn visualize_simulation(&mut self, points: &[Pose2]) -> Vec<(u64, Pose2)> {
-        points
-            .iter()
-            .map(|p| {
-                let mut steps = 0;
-                loop {
-                    self.move_to(p.x, p.y, p.theta);
-                    steps += 1;
-                    if (self.x - p.x).abs() < self.target_range_x
-                        && (self.y - p.y).abs() < self.target_range_y
-                        && (self.theta - p.theta).abs() < self.target_range_theta
-                    {
-                        break;
-                    }
-                    assert!(steps < 10_000, "the reference never arrives");
-                }
-                (steps, Pose2::new(self.x, self.y, self.theta))
-            })
-            .collect()
-    }
 }
 
 fn distance(a: Pose2, b: Pose2) -> f64 {

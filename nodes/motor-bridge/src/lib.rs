@@ -17,6 +17,7 @@ mod config;
 pub mod core;
 pub mod fault;
 pub mod latch;
+pub mod link_bench;
 pub mod serial;
 pub mod shell;
 

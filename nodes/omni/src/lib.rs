@@ -12,6 +12,7 @@
 //! * [`operate`]: commanding the robot by hand: `drive`, `estop`, `teleop`.
 
 pub mod bag;
+pub mod bench;
 pub mod calibrate;
 pub mod configs;
 pub mod inspect;

@@ -66,6 +66,8 @@ enum Command {
     Info(bag::info::Args),
     /// Plot a trajectory (MCAP or CSV) to SVG or PNG.
     Plot(plot::Args),
+    /// Performance: the control loop, a fleet, the simulator; Omni beside raw Zenoh.
+    Bench(bench::Args),
     /// Fit wheel calibration and geometry from measurements; sweep wheels.
     Calibrate(calibrate::Args),
 }
@@ -100,6 +102,7 @@ fn main() -> ExitCode {
         Command::Info(a) => bag::info::run(a),
         Command::Plot(a) => plot::run(a),
         Command::Calibrate(a) => calibrate::run(a),
+        Command::Bench(a) => bench::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -22,6 +22,7 @@ pub mod draw;
 pub mod family;
 pub mod grid;
 pub mod image;
+pub mod latency;
 pub mod mailbox;
 pub mod pose;
 pub mod refine;

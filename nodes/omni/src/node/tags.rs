@@ -5,6 +5,7 @@
 //! busy replaces the one waiting and is counted as dropped. A status line every few seconds
 //! says what came of the frames.
 
+use omni_tags::latency::{FrameStamps, Stages};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -84,93 +85,6 @@ struct Counts {
     refused: AtomicU64,
     seen: AtomicU64,
     published: AtomicU64,
-}
-
-/// Latencies in 1 ms buckets (the last one: 2 s or more), for the status lines. The capture
-/// stamp is the camera's wall clock, so on one host (the robot's camera and its detector, or a
-/// simulation) capture to publish is the latency the estimator sees.
-#[derive(Debug, Clone)]
-struct Latencies {
-    buckets: Vec<u64>,
-    count: u64,
-}
-
-impl Default for Latencies {
-    fn default() -> Self {
-        Self { buckets: vec![0; 2001], count: 0 }
-    }
-}
-
-impl Latencies {
-    fn add(&mut self, latency_s: f64) {
-        let ms = (latency_s.max(0.0) * 1e3) as usize;
-        let last = self.buckets.len() - 1;
-        self.buckets[ms.min(last)] += 1;
-        self.count += 1;
-    }
-
-    /// The `q` quantile, milliseconds (the bucket's upper edge); `None` with no samples.
-    fn quantile_ms(&self, q: f64) -> Option<f64> {
-        let rank = ((self.count as f64 * q).ceil() as u64).max(1);
-        let mut seen = 0;
-        for (ms, n) in self.buckets.iter().enumerate() {
-            seen += n;
-            if seen >= rank && self.count > 0 {
-                return Some(ms as f64 + 1.0);
-            }
-        }
-        None
-    }
-
-    fn summary(&self) -> String {
-        match (self.quantile_ms(0.5), self.quantile_ms(0.99), self.quantile_ms(1.0)) {
-            (Some(p50), Some(p99), Some(max)) => {
-                format!("p50 {p50:.0} ms, p99 {p99:.0} ms, max {max:.0} ms")
-            }
-            _ => "none".into(),
-        }
-    }
-}
-
-/// Where a frame's latency went, each stage's own histogram (wall-clock stamps on one host).
-#[derive(Debug, Clone, Default)]
-struct Stages {
-    /// Capture to publish: what the estimator sees.
-    total: Latencies,
-    /// Capture to the camera process's put (exposure and readout; the simulator's rendering).
-    camera: Latencies,
-    /// The put to here (Zenoh, the router).
-    wire: Latencies,
-    /// Waiting for the detector's thread.
-    waiting: Latencies,
-    /// Detecting, refining, solving.
-    detecting: Latencies,
-}
-
-impl Stages {
-    fn add(&mut self, looked: &Looked, published_ns: u64) {
-        let s = |from: u64, to: u64| (to as f64 - from as f64) * 1e-9;
-        self.total.add(s(looked.capture_ns, published_ns));
-        self.camera.add(s(looked.capture_ns, looked.sent_ns));
-        self.wire.add(s(looked.sent_ns, looked.received_ns));
-        self.waiting.add(s(looked.received_ns, looked.started_ns));
-        self.detecting.add(looked.took.as_secs_f64());
-    }
-
-    fn summary(&self) -> String {
-        let p = |l: &Latencies| match (l.quantile_ms(0.5), l.quantile_ms(0.99)) {
-            (Some(p50), Some(p99)) => format!("{p50:.0}/{p99:.0}"),
-            _ => "-".into(),
-        };
-        format!(
-            "{}; p50/p99 ms: camera {}, wire {}, waiting {}, detecting {}",
-            self.total.summary(),
-            p(&self.camera),
-            p(&self.wire),
-            p(&self.waiting),
-            p(&self.detecting)
-        )
-    }
 }
 
 /// A frame as it reached the node.
@@ -487,8 +401,15 @@ async fn publish(
     publisher.put(msg).await?;
     counts.published.fetch_add(1, Ordering::Relaxed);
     let published_ns = wall_ns();
-    reported.period.add(&looked, published_ns);
-    reported.run.add(&looked, published_ns);
+    let stamps = FrameStamps {
+        capture_ns: looked.capture_ns,
+        sent_ns: looked.sent_ns,
+        received_ns: looked.received_ns,
+        started_ns: looked.started_ns,
+        took_s: looked.took.as_secs_f64(),
+    };
+    reported.period.add(&stamps, published_ns);
+    reported.run.add(&stamps, published_ns);
     Ok(())
 }
 
@@ -548,20 +469,6 @@ fn wildcard(pattern: &str, name: &str) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn latency_quantiles_come_from_the_buckets() {
-        let mut l = Latencies::default();
-        assert_eq!(l.summary(), "none");
-        for ms in 1..=100 {
-            l.add(f64::from(ms) / 1e3 - 0.0005);
-        }
-        assert_eq!(l.quantile_ms(0.5), Some(50.0));
-        assert_eq!(l.quantile_ms(0.99), Some(99.0));
-        l.add(10.0);
-        assert_eq!(l.quantile_ms(1.0), Some(2001.0));
-        assert_eq!(l.summary(), "p50 51 ms, p99 100 ms, max 2001 ms");
-    }
 
     #[test]
     fn wildcards_match_as_a_shell_does() {

@@ -99,6 +99,8 @@ pub struct ViewCore {
     tags: Vec<Tag>,
     scene_changed: bool,
     last_scene_s: Option<f64>,
+    /// Only keys under this prefix (`omni/<robot>/`) feed the scene; every key is a channel.
+    follow: String,
 }
 
 impl ViewCore {
@@ -118,7 +120,15 @@ impl ViewCore {
             tags: Vec::new(),
             scene_changed: true,
             last_scene_s: None,
+            follow: String::new(),
         }
+    }
+
+    /// With every robot's keys as channels (`omni view --all`), the 3D scene still
+    /// follows one robot: the keys under `prefix` (`omni/<robot>/`).
+    pub fn following(mut self, prefix: &str) -> Self {
+        self.follow = prefix.to_owned();
+        self
     }
 
     /// The course's waypoints (`--course`), drawn from the start.
@@ -155,6 +165,9 @@ impl ViewCore {
             }
         }
         out.push(Out::Log { key: key.to_owned(), json: sample.json.clone(), stamp_ns });
+        if !key.starts_with(&self.follow) {
+            return out;
+        }
         match &sample.message {
             AnyMessage::PoseEstimate(p) if key.ends_with("/state/pose") => {
                 out.push(Out::Transform(transform(BASE_LINK, p.pose, stamp_ns)));
@@ -382,6 +395,35 @@ fn transform(child: &str, p: Pose2, stamp_ns: u64) -> FrameTransform {
     }
 }
 
+/// What a client's channel is to the view.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ClientKind {
+    /// A topic ending in `estop`: any message engages the e-stop.
+    EStop,
+    /// A topic ending in `estop_release`: releases it (the dashboard asks first).
+    Release,
+    /// By schema (`geometry_msgs/Twist`, `geometry_msgs/msg/Twist`) or by topic (`cmd_vel`,
+    /// `.../teleop`): the `teleop` source.
+    Twist,
+    Other,
+}
+
+/// The kind of the client channel `topic` of schema `schema_name`.
+pub fn client_kind(topic: &str, schema_name: &str) -> ClientKind {
+    if topic.ends_with("estop") {
+        ClientKind::EStop
+    } else if topic.ends_with("estop_release") {
+        ClientKind::Release
+    } else if schema_name.ends_with("Twist")
+        || topic.ends_with("cmd_vel")
+        || topic.ends_with("teleop")
+    {
+        ClientKind::Twist
+    } else {
+        ClientKind::Other
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -414,6 +456,18 @@ mod tests {
     }
 
     #[test]
+    fn other_robots_are_channels_but_the_scene_follows_one() {
+        let mut view = ViewCore::new(Geometry::SEED, 10.0, 0.2).following("omni/robot1/");
+        let other = view.on_sample("omni/robot2/state/pose", &pose_sample(1.0), 0.0, 1);
+        assert!(matches!(&other[0], Out::Advertise { key, .. } if key == "omni/robot2/state/pose"));
+        assert_eq!(other.len(), 2, "advertised and logged, no transform: {other:?}");
+        let own = view.on_sample("omni/robot1/state/pose", &pose_sample(0.5), 0.1, 2);
+        assert!(
+            own.iter().any(|o| matches!(o, Out::Transform(t) if t.child_frame_id == BASE_LINK))
+        );
+    }
+
+    #[test]
     fn the_scene_has_the_robot_its_trajectory_the_goal_and_the_landmarks() {
         let tags = vec![Tag { id: 2, x_m: 2.0, y_m: 0.0, yaw_rad: std::f64::consts::PI }];
         let mut view = ViewCore::new(Geometry::SEED, 10.0, 0.0).with_tags(tags);
@@ -438,6 +492,18 @@ mod tests {
         assert_eq!(e("goal").arrows.len(), 1);
         assert_eq!(e("waypoints").arrows.len(), 1);
         assert_eq!(e("landmarks").cubes.len(), 1);
+    }
+
+    #[test]
+    fn a_clients_channels_are_sorted_by_topic_and_schema() {
+        assert_eq!(client_kind("/cmd_vel", ""), ClientKind::Twist);
+        assert_eq!(client_kind("/x", "geometry_msgs/msg/Twist"), ClientKind::Twist);
+        assert_eq!(client_kind("/omni/teleop", "json"), ClientKind::Twist);
+        assert_eq!(client_kind("/omni/estop", ""), ClientKind::EStop);
+        assert_eq!(client_kind("/omni/estop_release", ""), ClientKind::Release);
+        // An e-stop topic stops, whatever its schema says.
+        assert_eq!(client_kind("/estop", "geometry_msgs/Twist"), ClientKind::EStop);
+        assert_eq!(client_kind("/chatter", "std_msgs/String"), ClientKind::Other);
     }
 
     #[test]

@@ -36,7 +36,7 @@ use omni_runtime::{CommonArgs, Node, RateLimit};
 use tokio::sync::mpsc;
 use tracing::{info, warn};
 
-use self::core::{Out, Tag, ViewCore, client_reason, client_twist};
+use self::core::{ClientKind, Out, Tag, ViewCore, client_kind, client_reason, client_twist};
 use crate::{BadInput, configs};
 
 #[derive(Debug, clap::Args)]
@@ -63,6 +63,10 @@ pub struct Args {
     /// A key silent this long, seconds, is unadvertised (it comes back with its next sample).
     #[arg(long, default_value_t = 10.0, value_name = "S")]
     pub forget_after: f64,
+    /// Every robot's keys as channels (`omni demo --robots N`), not only --robot's; the 3D
+    /// scene, teleop, the e-stop and the parameters stay --robot's.
+    #[arg(long)]
+    pub all: bool,
     #[command(flatten)]
     pub common: CommonArgs,
 }
@@ -104,39 +108,26 @@ struct Listener {
     events: mpsc::UnboundedSender<ClientEvent>,
 }
 
-/// Which of a client's channels are twists: by schema (`geometry_msgs/Twist`,
-/// `geometry_msgs/msg/Twist`) or by topic (`cmd_vel`, `.../teleop`).
-fn is_twist(channel: &ClientChannel) -> bool {
-    channel.schema_name.ends_with("Twist")
-        || channel.topic.ends_with("cmd_vel")
-        || channel.topic.ends_with("teleop")
-}
-
-fn is_estop(channel: &ClientChannel) -> bool {
-    channel.topic.ends_with("estop")
-}
-
-fn is_release(channel: &ClientChannel) -> bool {
-    channel.topic.ends_with("estop_release")
+fn kind(channel: &ClientChannel) -> ClientKind {
+    client_kind(&channel.topic, &channel.schema_name)
 }
 
 impl ServerListener for Listener {
     fn on_message_data(&self, _client: Client, channel: &ClientChannel, payload: &[u8]) {
         let topic = channel.topic.clone();
-        let event = if is_estop(channel) {
-            ClientEvent::EStop { topic, reason: client_reason(payload) }
-        } else if is_release(channel) {
-            ClientEvent::Release { topic, reason: client_reason(payload) }
-        } else if is_twist(channel) {
-            ClientEvent::Twist { topic, twist: client_twist(payload) }
-        } else {
-            ClientEvent::Unknown { topic, schema: channel.schema_name.clone() }
+        let event = match kind(channel) {
+            ClientKind::EStop => ClientEvent::EStop { topic, reason: client_reason(payload) },
+            ClientKind::Release => ClientEvent::Release { topic, reason: client_reason(payload) },
+            ClientKind::Twist => ClientEvent::Twist { topic, twist: client_twist(payload) },
+            ClientKind::Other => {
+                ClientEvent::Unknown { topic, schema: channel.schema_name.clone() }
+            }
         };
         let _ = self.events.send(event);
     }
 
     fn on_client_unadvertise(&self, _client: Client, channel: &ClientChannel) {
-        if is_twist(channel) {
+        if kind(channel) == ClientKind::Twist {
             let _ = self.events.send(ClientEvent::Gone { topic: channel.topic.clone() });
         }
     }
@@ -152,7 +143,9 @@ pub fn run(args: Args) -> Result<()> {
         .into());
     }
     let robot = configs::robot(args.robot_config.as_deref())?;
-    let mut view = ViewCore::new(robot.geometry, args.forget_after, TICK.as_secs_f64());
+    let follow = format!("{}/{}/", omni_protocol::keys::PREFIX, args.common.robot);
+    let mut view =
+        ViewCore::new(robot.geometry, args.forget_after, TICK.as_secs_f64()).following(&follow);
     if let Some(path) = &args.map {
         let map: omni_landmarks::LandmarkMap = omni_mecanum::config::load(path)?;
         let tags =
@@ -209,7 +202,11 @@ async fn shell(node: &Node, args: &Args, mut view: ViewCore) -> Result<()> {
 
     let (samples_tx, mut samples) = mpsc::channel::<(String, String, Vec<u8>, Instant)>(BACKLOG);
     let dropped = Arc::new(AtomicU64::new(0));
-    let key = node.robot().all_keys();
+    let key = if args.all {
+        format!("{}/**", omni_protocol::keys::PREFIX)
+    } else {
+        node.robot().all_keys()
+    };
     let _subscription = {
         let dropped = dropped.clone();
         node.subscribe_raw(&key, move |sample| {
@@ -392,15 +389,9 @@ mod tests {
                 paths.push(p["value"].as_str().unwrap().to_owned());
             }
             if id.starts_with("Teleop!") {
-                let channel = ClientChannel {
-                    id: foxglove::websocket::ClientChannelId::new(1),
-                    topic: config["topic"].as_str().unwrap().to_owned(),
-                    encoding: "json".into(),
-                    schema_name: "geometry_msgs/Twist".into(),
-                    schema_encoding: None,
-                    schema: None,
-                };
-                assert!(is_twist(&channel), "{id}: the view takes its twists");
+                let topic = config["topic"].as_str().unwrap();
+                let kind = client_kind(topic, "geometry_msgs/Twist");
+                assert_eq!(kind, ClientKind::Twist, "{id}: the view takes its twists");
                 assert!(config["publishRate"].as_f64().unwrap() >= 5.0, "{id}: above the deadman");
             }
             for topic in config["topics"].as_object().into_iter().flat_map(|t| t.keys()) {

@@ -7,6 +7,7 @@
 //! `CourseTracker`), [`ui`] shows it, and `--stats` measures the nodes with
 //! [`crate::run::proc_stats`].
 
+pub mod fleet;
 pub mod ui;
 pub mod watch;
 
@@ -77,6 +78,11 @@ pub struct Args {
     /// pixel chain the robot runs).
     #[arg(long, value_enum, default_value_t = CameraKind::Detections, requires = "map")]
     pub camera: CameraKind,
+    /// Simulate this many robots on the one router, `robot1` .. `robotN` (`--robot` is then
+    /// the names' prefix), each with its own nodes, each on the course shifted along y so that
+    /// none overlap; one summary row per robot.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+    pub robots: u16,
 }
 
 fn parse_robot(s: &str) -> Result<omni_protocol::RobotName, String> {
@@ -175,6 +181,9 @@ pub fn run(args: Args) -> Result<()> {
         p.until_exit = false;
     }
     file.set_arg("planner", "--wait-for", WATCHER)?;
+    if args.robots > 1 {
+        return run_fleet(file, &course, &args, map.as_ref(), started);
+    }
     let common = CommonArgs {
         robot: args.robot.clone(),
         zenoh: ZenohArgs { connect: vec![args.connect.clone()], ..Default::default() },
@@ -268,6 +277,147 @@ fn finish(
         if !args.no_record {
             println!("recording: {} (omni info {0})", args.record.display());
         }
+    }
+    Ok(())
+}
+
+/// `--robots N` ([`fleet`]): the single robot's launch grown to N robots and watched, each by
+/// its own [`Watch`].
+fn run_fleet(
+    template: LaunchFile,
+    course: &omni_planner::Course,
+    args: &Args,
+    map: Option<&(LandmarkMap, CameraView)>,
+    started: Instant,
+) -> Result<()> {
+    let robots = fleet::names(&args.robot, usize::from(args.robots)).map_err(|e| {
+        crate::BadInput(format!("--robot {} --robots {}: {e}", args.robot, args.robots))
+    })?;
+    let spacing = fleet::spacing_m(course);
+    let initial = configs::parse_pose(&args.files.initial_pose)?;
+    let dir = std::env::temp_dir().join(format!("omni-demo-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut courses = Vec::new();
+    for (i, robot) in robots.iter().enumerate() {
+        let shifted = fleet::shifted(course, i as f64 * spacing);
+        let path = dir.join(format!("course-{robot}.toml"));
+        std::fs::write(&path, toml::to_string(&shifted)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        courses.push((shifted, path));
+    }
+    let mut file = fleet::expand(&template, &robots, |i, name| {
+        let pose = fleet::start_pose(initial, i, spacing);
+        let pose = format!("{},{},{}", pose.x, pose.y, pose.theta);
+        match name {
+            "planner" => vec![("--course".into(), courses[i].1.display().to_string())],
+            "simulator" | "estimator" => vec![("--initial-pose".into(), pose)],
+            _ => Vec::new(),
+        }
+    });
+    file.settings.robot = robots[0].to_string();
+    for p in file.processes.iter_mut().filter(|p| p.name == "record") {
+        p.args.push("omni/**".into());
+    }
+    let common = |robot: &omni_protocol::RobotName| CommonArgs {
+        robot: robot.clone(),
+        zenoh: ZenohArgs { connect: vec![args.connect.clone()], ..Default::default() },
+    };
+    let timeout = Duration::from_secs_f64(args.timeout_s);
+    let result = omni_runtime::block_on(async {
+        let launched =
+            launch::start(file, child_logs(args.verbose)).await.context("starting the stack")?;
+        let (done_tx, mut done_rx) = mpsc::channel(robots.len());
+        let mut watchers = Vec::new();
+        let json = args.json;
+        for (robot, (shifted, _)) in robots.iter().zip(&courses) {
+            let node = Node::start("demo-watch", &common(robot)).await?;
+            let (watch, done_tx, robot) =
+                (Watch::new(shifted, started), done_tx.clone(), robot.clone());
+            watchers.push(tokio::spawn(async move {
+                match watch.run(&node, WATCHER, ui::Screen::Quiet, timeout).await {
+                    Ok(watch) => {
+                        if !json {
+                            println!(
+                                "{robot}: {}",
+                                if watch.done() { "course done" } else { "course not done" }
+                            );
+                        }
+                        let _ = done_tx.send((robot, watch)).await;
+                    }
+                    Err(e) => eprintln!("demo: {robot}: {e:#}"),
+                }
+                node.close("done").await;
+            }));
+        }
+        drop(done_tx);
+        let all_watched = async move {
+            for w in watchers {
+                let _ = w.await;
+            }
+        };
+        let outcome = launched.supervise(all_watched).await?;
+        let mut watches = Vec::new();
+        while let Ok(w) = done_rx.try_recv() {
+            watches.push(w);
+        }
+        watches.sort_by(|a, b| {
+            a.0.as_str().len().cmp(&b.0.as_str().len()).then(a.0.as_str().cmp(b.0.as_str()))
+        });
+        if matches!(outcome, LaunchOutcome::Interrupted) {
+            anyhow::bail!("interrupted");
+        }
+        finish_fleet(&watches, robots.len(), map, args, started)
+    });
+    let _ = std::fs::remove_dir_all(&dir);
+    result?
+}
+
+fn finish_fleet(
+    watches: &[(omni_protocol::RobotName, Watch)],
+    robots: usize,
+    map: Option<&(LandmarkMap, CameraView)>,
+    args: &Args,
+    started: Instant,
+) -> Result<()> {
+    let wall_time_s = started.elapsed().as_secs_f64();
+    let mut plot =
+        TrajectoryPlot { title: format!("omni demo: {robots} robots"), ..Default::default() };
+    for (_, watch) in watches {
+        plot.samples.extend(watch.samples.iter().cloned());
+        let outcome = watch.outcome();
+        plot.waypoints.extend(outcome.waypoints.iter().filter(|w| !w.look).map(|w| w.goal));
+    }
+    plot::layers::add_map_layers(&mut plot, map.map(|(w, c)| (w, *c)), None);
+    crate::plot::write_trajectory(&args.plot, &plot)
+        .with_context(|| format!("writing the plot {}", args.plot.display()))?;
+    if args.json {
+        let each: Vec<serde_json::Value> = watches
+            .iter()
+            .map(|(robot, w)| {
+                let mut v =
+                    simulate::json_summary(&w.outcome(), wall_time_s, simulate::Counts::Statuses);
+                v["robot"] = robot.as_str().into();
+                v
+            })
+            .collect();
+        simulate::write_json(&serde_json::json!({"robots": each, "wall_time_s": wall_time_s}))?;
+    } else {
+        for row in fleet::summary_rows(watches) {
+            println!("{row}");
+        }
+        println!("wall time {wall_time_s:.1} s");
+        println!("plot: {}", args.plot.display());
+        if !args.no_record {
+            println!("recording: {} (omni info {0})", args.record.display());
+        }
+    }
+    let done = watches.iter().filter(|(_, w)| w.done()).count();
+    if watches.len() < robots || done < robots {
+        anyhow::bail!(
+            "{} of {robots} robots finished their course within {:.0} s",
+            done,
+            args.timeout_s
+        );
     }
     Ok(())
 }

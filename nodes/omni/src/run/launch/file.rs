@@ -1,6 +1,8 @@
 //! Launch files (`configs/launch/*.toml`): the processes to start, the settings they share, and
 //! each process's full command line.
 
+use std::collections::BTreeMap;
+
 use std::path::Path;
 
 use anyhow::{Result, anyhow};
@@ -143,13 +145,19 @@ impl LaunchFile {
         Ok(())
     }
 
-    /// The liveliness names of the processes that are nodes (`alive/<name>`).
-    pub fn node_names(&self) -> Vec<String> {
-        self.processes
-            .iter()
-            .filter_map(|p| NODES.iter().find(|(sub, _)| *sub == p.args[0]))
-            .map(|(_, alive)| (*alive).to_owned())
-            .collect()
+    /// The processes that are nodes, by robot: the robot (a process's own `--robot`, else
+    /// `[settings]`'s) and the liveliness names its nodes declare (`alive/<name>`).
+    pub fn node_names(&self) -> BTreeMap<String, Vec<String>> {
+        let mut out: BTreeMap<String, Vec<String>> = BTreeMap::new();
+        for p in &self.processes {
+            let Some((_, alive)) = NODES.iter().find(|(sub, _)| *sub == p.args[0]) else {
+                continue;
+            };
+            let at = p.args.iter().position(|a| a == "--robot");
+            let robot = at.and_then(|i| p.args.get(i + 1)).unwrap_or(&self.settings.robot);
+            out.entry(robot.clone()).or_default().push((*alive).to_owned());
+        }
+        out
     }
 
     /// The full argument list of a process, with the shared settings added.

@@ -127,7 +127,6 @@ impl Launched {
         if nodes.is_empty() {
             return Ok(());
         }
-        let robot = RobotName::new(&self.file.settings.robot)?;
         let args = omni_runtime::ZenohArgs {
             zenoh: self.file.settings.zenoh.as_ref().map(PathBuf::from),
             connect: vec![self.file.settings.endpoint.clone()],
@@ -136,8 +135,14 @@ impl Launched {
         };
         let session = omni_runtime::session::open(&args).await?;
         let timeout = Duration::from_secs_f64(self.file.settings.alive_timeout_s);
-        let names: Vec<&str> = nodes.iter().map(String::as_str).collect();
-        let wait = omni_runtime::liveliness::wait_for(&session, &robot, &names, timeout);
+        let wait = async {
+            for (robot, names) in &nodes {
+                let robot = RobotName::new(robot)?;
+                let names: Vec<&str> = names.iter().map(String::as_str).collect();
+                omni_runtime::liveliness::wait_for(&session, &robot, &names, timeout).await?;
+            }
+            anyhow::Ok(())
+        };
         tokio::pin!(wait);
         // A node that dies while we wait is reported as such, not as "not alive".
         let result = tokio::select! {
@@ -149,7 +154,9 @@ impl Launched {
         };
         let _ = session.close().await;
         result?;
-        info!("all nodes alive: {}", names.join(", "));
+        let names: Vec<String> =
+            nodes.iter().map(|(robot, names)| format!("{robot}: {}", names.join(", "))).collect();
+        info!("all nodes alive: {}", names.join("; "));
         Ok(())
     }
 

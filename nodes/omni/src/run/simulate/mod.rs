@@ -29,8 +29,8 @@ use crate::run::StackFiles;
 use omni_estimator::{FilterConfig, SlamConfig};
 use omni_landmarks::LandmarkMap;
 use omni_lockstep::{Localization, Lockstep, Setup};
-pub use output::{Counts, print_json, print_waypoints};
-use output::{json_summary, print_table, write_json};
+use output::print_table;
+pub use output::{Counts, json_summary, print_json, print_waypoints, write_json};
 use trajectory::{TrajectoryRow, trajectory_writer};
 
 /// Simulated seconds allowed per goal before a run is declared stuck.
