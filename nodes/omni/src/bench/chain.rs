@@ -317,13 +317,27 @@ async fn drive_far(session: &zenoh::Session, robots: &[RobotName]) {
     }
 }
 
-/// Runs `file`, waits out the warm-up while driving, measures for `seconds` (with the router's
-/// CPU and memory over the same window), stops everything.
-async fn measure(
-    file: LaunchFile,
-    robots: Vec<RobotName>,
-    seconds: f64,
-) -> Result<(Probe, Option<proc_stats::ProcessStats>)> {
+/// What the processes used over the window: the router's CPU and memory, and every other
+/// process's CPU summed (percent of one core; the machine has [`cores`] of them).
+#[derive(Debug, Clone)]
+struct Usage {
+    router: Option<proc_stats::ProcessStats>,
+    nodes_cpu_percent: f64,
+    /// This process: the probe hears every sample of every robot.
+    probe_cpu_percent: f64,
+}
+
+/// This process, among the measured ones.
+const PROBE: &str = "probe";
+
+/// The machine's cores, for saying when the nodes use them all.
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, usize::from)
+}
+
+/// Runs `file`, waits out the warm-up while driving, measures for `seconds` (with the
+/// processes' CPU and memory over the same window), stops everything.
+async fn measure(file: LaunchFile, robots: Vec<RobotName>, seconds: f64) -> Result<(Probe, Usage)> {
     let endpoint = file.settings.endpoint.clone();
     let (logs, mut log_rx) = tokio::sync::mpsc::unbounded_channel::<String>();
     tokio::spawn(async move {
@@ -334,7 +348,8 @@ async fn measure(
         }
     });
     let launched = launch::start(file, logs).await.context("starting the processes")?;
-    let router = launched.pids().into_iter().find(|(n, _)| n == "router");
+    let mut pids = launched.pids();
+    pids.push((PROBE.into(), std::process::id()));
     let session = omni_runtime::session::open(&omni_runtime::ZenohArgs {
         connect: vec![endpoint],
         ..Default::default()
@@ -343,7 +358,7 @@ async fn measure(
     let probe = Arc::new(Mutex::new(Probe::default()));
     let started = Instant::now();
     let _subs = listen(&session, probe.clone(), started).await?;
-    let result: Arc<Mutex<Option<Option<proc_stats::ProcessStats>>>> = Arc::default();
+    let result: Arc<Mutex<Option<Usage>>> = Arc::default();
     let done = result.clone();
     let measuring = {
         let (session, probe) = (session.clone(), probe.clone());
@@ -362,14 +377,19 @@ async fn measure(
                     drive_far(&session, &robots).await;
                 }
             };
-            let stats = async {
-                match &router {
-                    Some(r) => proc_stats::measure(std::slice::from_ref(r), seconds).await.pop(),
-                    None => None,
-                }
+            let ((), stats) = tokio::join!(window, proc_stats::measure(&pids, seconds));
+            let cpu =
+                |name: &str| stats.iter().filter(|s| s.name == name).find_map(|s| s.cpu_percent);
+            let usage = Usage {
+                router: stats.iter().find(|s| s.name == "router").cloned(),
+                nodes_cpu_percent: stats
+                    .iter()
+                    .filter(|s| s.name != "router" && s.name != PROBE)
+                    .filter_map(|s| s.cpu_percent)
+                    .sum(),
+                probe_cpu_percent: cpu(PROBE).unwrap_or(f64::NAN),
             };
-            let ((), stats) = tokio::join!(window, stats);
-            *done.lock().unwrap_or_else(|e| e.into_inner()) = Some(stats);
+            *done.lock().unwrap_or_else(|e| e.into_inner()) = Some(usage);
         }
     };
     launched.supervise(measuring).await?;
@@ -416,8 +436,7 @@ pub fn run_loop(args: LoopArgs) -> Result<()> {
         process("controller", &["controller"]),
     ];
     file.processes.extend(raw_chain(robot.as_str()));
-    let (probe, router) =
-        omni_runtime::block_on(measure(file, vec![robot.clone()], args.seconds))??;
+    let (probe, usage) = omni_runtime::block_on(measure(file, vec![robot.clone()], args.seconds))??;
     let _ = std::fs::remove_dir_all(&dir);
     let omni = probe.robots.get(robot.as_str()).and_then(|m| Percentiles::of_s(&m.latencies_s));
     let raw = Percentiles::of_s(&probe.raw.latencies_s);
@@ -428,7 +447,7 @@ pub fn run_loop(args: LoopArgs) -> Result<()> {
     let ratio = omni.p50_ms / raw.p50_ms;
     if args.json {
         let v = json!({"omni": omni, "raw": raw, "ratio_p50": ratio, "lost_wheel_states": lost,
-            "router": router.as_ref().map(stats_json)});
+            "router": usage.router.as_ref().map(stats_json), "others_cpu_percent": usage.nodes_cpu_percent});
         println!("{v}");
     } else {
         println!(
@@ -455,7 +474,7 @@ pub fn run_fleet(args: FleetArgs) -> Result<()> {
     let mut single_p99 = None;
     if !args.json {
         println!(
-            "{:>6} {:>9} {:>28} {:>12} {:>10} {:>11} {:>9} {:>8}",
+            "{:>6} {:>9} {:>28} {:>12} {:>10} {:>11} {:>9} {:>10} {:>10} {:>8}",
             "robots",
             "loops",
             "loop p50/p90/p99/max ms",
@@ -463,8 +482,11 @@ pub fn run_fleet(args: FleetArgs) -> Result<()> {
             "msgs/s",
             "router CPU",
             "router MB",
+            "nodes CPU",
+            "probe CPU",
             "lost"
         );
+        println!("(CPU: percent of one core; this machine has {} cores)", cores());
     }
     for &n in &args.robots {
         let prefix = RobotName::new("fleet")?;
@@ -477,7 +499,8 @@ pub fn run_fleet(args: FleetArgs) -> Result<()> {
         file.settings.endpoint = endpoint;
         // Many processes start at once on a small machine.
         file.settings.alive_timeout_s = 30.0 + f64::from(n);
-        let (probe, router) = omni_runtime::block_on(measure(file, robots.clone(), args.seconds))??;
+        let (probe, usage) = omni_runtime::block_on(measure(file, robots.clone(), args.seconds))??;
+        let router = usage.router.clone();
         let all: Vec<f64> =
             probe.robots.values().flat_map(|m| m.latencies_s.iter().copied()).collect();
         let lost: u64 = probe.robots.values().map(|m| m.lost).sum();
@@ -503,15 +526,18 @@ pub fn run_fleet(args: FleetArgs) -> Result<()> {
             .unwrap_or((f64::NAN, f64::NAN));
         let row = json!({"robots": n, "loop": p, "worst_robot_p99_ms": worst_robot_p99,
             "p99_vs_one": p.p99_ms / single, "msgs_per_s": msgs_s, "router_cpu_percent": cpu,
-            "router_rss_mb": mb, "lost_wheel_states": lost});
+            "router_rss_mb": mb, "nodes_cpu_percent": usage.nodes_cpu_percent, "cores": cores(),
+            "lost_wheel_states": lost});
         if args.json {
             println!("{row}");
         } else {
             println!(
-                "{n:>6} {:>9} {:>28} {:>11.2}x {msgs_s:>10.0} {cpu:>10.1}% {mb:>9.1} {lost:>8}",
+                "{n:>6} {:>9} {:>28} {:>11.2}x {msgs_s:>10.0} {cpu:>10.1}% {mb:>9.1} {:>9.0}% {:>9.0}% {lost:>8}",
                 p.n,
                 p.row(),
-                p.p99_ms / single
+                p.p99_ms / single,
+                usage.nodes_cpu_percent,
+                usage.probe_cpu_percent
             );
         }
         rows.push(row);
