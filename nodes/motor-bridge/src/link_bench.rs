@@ -38,14 +38,33 @@ const FLOOD_S: f64 = 5.0;
 /// The first part of the flood is not measured (queues filling, caches warming).
 const FLOOD_WARMUP_S: f64 = 0.5;
 
+/// With `json`, the report's lines go to stderr and stdout gets one JSON object.
+static JSON: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// A line of the report: stdout, or stderr when stdout is for the JSON.
+macro_rules! say {
+    ($($t:tt)*) => {
+        if JSON.load(std::sync::atomic::Ordering::Relaxed) {
+            eprintln!($($t)*)
+        } else {
+            println!($($t)*)
+        }
+    };
+}
+
 /// Runs the benchmark, or (re-run by it with [`CHILD`] set) its child. `child_args`: what the
 /// current executable needs to come back here (`["bench", "hop"]` for `omni`, none for the
-/// cargo bench).
-pub fn run(child_args: &[&str]) -> anyhow::Result<()> {
+/// cargo bench). `json`: one JSON object of the figures on stdout.
+pub fn run(child_args: &[&str], json: bool) -> anyhow::Result<()> {
     if std::env::var_os(CHILD).is_some() {
         return child().map_err(|e| e.context("bench child"));
     }
-    parent(child_args)
+    JSON.store(json, std::sync::atomic::Ordering::Relaxed);
+    let report = parent(child_args)?;
+    if json {
+        println!("{report}");
+    }
+    Ok(())
 }
 
 fn env(name: &str) -> anyhow::Result<String> {
@@ -150,17 +169,21 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * p).round() as usize]
 }
 
-fn summary(name: &str, mut v: Vec<f64>) -> (f64, f64) {
+/// Prints a line for `v` (seconds) and returns p50 and p99 in seconds, and the figures in
+/// microseconds as JSON.
+fn summary(name: &str, mut v: Vec<f64>) -> (f64, f64, serde_json::Value) {
     v.sort_by(f64::total_cmp);
     let (p50, p99) = (percentile(&v, 0.5), percentile(&v, 0.99));
-    println!(
+    let max = v.last().copied().unwrap_or(f64::NAN);
+    let figures = serde_json::json!({"n": v.len(), "p50_us": p50 * 1e6, "p99_us": p99 * 1e6, "max_us": max * 1e6});
+    say!(
         "{name:<44} n={:<5} p50={:>7.1} us  p99={:>7.1} us  max={:>7.1} us",
         v.len(),
         p50 * 1e6,
         p99 * 1e6,
-        v.last().copied().unwrap_or(f64::NAN) * 1e6
+        max * 1e6
     );
-    (p50, p99)
+    (p50, p99, figures)
 }
 
 /// Longer than this from put to wire counts as lost (a newer command superseded it, or Zenoh
@@ -221,7 +244,7 @@ impl Schedule {
     }
 }
 
-fn parent(child_args: &[&str]) -> anyhow::Result<()> {
+fn parent(child_args: &[&str]) -> anyhow::Result<serde_json::Value> {
     // The bridge's pacing threshold, in updates (its default is 0.5); BENCH_MAX_QUEUED_UPDATES
     // tries another.
     let max_queued_updates: f64 = match std::env::var("BENCH_MAX_QUEUED_UPDATES") {
@@ -290,7 +313,7 @@ fn parent(child_args: &[&str]) -> anyhow::Result<()> {
         put_ping(7)?;
         std::thread::sleep(Duration::from_millis(20));
     }
-    println!(
+    say!(
         "payload: {size} bytes (TwistCmd and raw ping); MegaPi update: {} bytes",
         wire::UPDATE_LEN
     );
@@ -309,16 +332,16 @@ fn parent(child_args: &[&str]) -> anyhow::Result<()> {
         put_ping(d)?;
     }
     spin_until(Instant::now() + Duration::from_millis(200));
-    println!("(publisher fell behind its schedule {} times on this machine)", clock.behind);
+    say!("(publisher fell behind its schedule {} times on this machine)", clock.behind);
     let got_a = updates(&emu_a.records()[from_a..], Duration::ZERO);
     let got_b = updates(&emu_b.records()[from_b..], Duration::ZERO);
-    println!("\nlatency, put -> all four frames on the pty (idle link, {LATENCY_SAMPLES} each):");
+    say!("\nlatency, put -> all four frames on the pty (idle link, {LATENCY_SAMPLES} each):");
     let (lat_a, lost_a) = latencies(&twist_puts, &got_a);
     let (lat_b, lost_b) = latencies(&ping_puts, &got_b);
-    let (a50, a99) = summary("omni: TwistCmd -> bridge -> pty", lat_a);
-    let (b50, b99) = summary("raw zenoh: same size -> callback -> pty", lat_b);
-    println!("not on the wire within {LOST_AFTER:?}: omni {lost_a}, raw {lost_b}");
-    println!("ratio omni / raw zenoh: p50 {:.2}x, p99 {:.2}x", a50 / b50, a99 / b99);
+    let (a50, a99, omni_figures) = summary("omni: TwistCmd -> bridge -> pty", lat_a);
+    let (b50, b99, raw_figures) = summary("raw zenoh: same size -> callback -> pty", lat_b);
+    say!("not on the wire within {LOST_AFTER:?}: omni {lost_a}, raw {lost_b}");
+    say!("ratio omni / raw zenoh: p50 {:.2}x, p99 {:.2}x", a50 / b50, a99 / b99);
 
     // 2. Flood at 2 kHz, the link emulated at 115200 baud.
     let baud = wire::DEFAULT_BAUD;
@@ -336,7 +359,7 @@ fn parent(child_args: &[&str]) -> anyhow::Result<()> {
         puts.push((Instant::now(), d));
         put_twist(d)?;
     }
-    println!("(publisher fell behind its schedule {} times on this machine)", clock.behind);
+    say!("(publisher fell behind its schedule {} times on this machine)", clock.behind);
     let flood_end = Instant::now();
     // Let the last updates drain through the emulated line.
     spin_until(flood_end + Duration::from_millis(100));
@@ -346,12 +369,12 @@ fn parent(child_args: &[&str]) -> anyhow::Result<()> {
         got.iter().filter(|u| u.start >= w0 && u.end <= flood_end).collect();
     let window_s = (flood_end - w0).as_secs_f64();
     let capacity = window_s / period;
-    println!("\npacing threshold: {max_queued_updates} update(s) queued ahead");
-    println!(
+    say!("\npacing threshold: {max_queued_updates} update(s) queued ahead");
+    say!(
         "flood: {FLOOD_HZ} Hz twists for {FLOOD_S} s, emulated {baud}-baud link ({:.1} updates/s max):",
         1.0 / period
     );
-    println!(
+    say!(
         "updates on the wire {:>5} in {window_s:.2} s = {:.1}/s, link utilisation {:.1} %",
         in_window.len(),
         in_window.len() as f64 / window_s,
@@ -371,7 +394,7 @@ fn parent(child_args: &[&str]) -> anyhow::Result<()> {
         .map(|w| w[1].start.saturating_duration_since(w[0].end).as_secs_f64())
         .filter(|&g| g > 1e-5)
         .collect();
-    println!(
+    say!(
         "line idle between updates: {} gaps, {:.1} ms in all ({:.1} % of the window), longest {:.1} ms",
         gaps.len(),
         gaps.iter().sum::<f64>() * 1e3,
@@ -390,7 +413,7 @@ fn parent(child_args: &[&str]) -> anyhow::Result<()> {
             puts[i + 1..].iter().any(|&(t, _)| t + hop < earliest_write)
         })
         .count();
-    println!(
+    say!(
         "updates carrying an older twist than a previous update: {backlog}; carrying a twist \
          older than the newest available: {stale} of {}",
         carried.len()
@@ -399,14 +422,24 @@ fn parent(child_args: &[&str]) -> anyhow::Result<()> {
         carried.iter().map(|(i, u)| (u.start - puts[*i].0).as_secs_f64()).collect();
     let age_end: Vec<f64> =
         carried.iter().map(|(i, u)| (u.end - puts[*i].0).as_secs_f64()).collect();
-    println!(
-        "age of the command on the wire (limit: two update periods = {:.0} us):",
-        2e6 * period
-    );
-    summary("  put -> first byte of its update on the wire", age_start);
-    summary("  put -> last byte of its update on the wire", age_end);
+    say!("age of the command on the wire (limit: two update periods = {:.0} us):", 2e6 * period);
+    let (_, _, first_byte) = summary("  put -> first byte of its update on the wire", age_start);
+    let (_, _, last_byte) = summary("  put -> last byte of its update on the wire", age_end);
     let _ = std::io::stdout().flush();
     drop(pings);
     rt.block_on(node.close("bench"));
-    Ok(())
+    let utilisation = 100.0 * in_window.len() as f64 / capacity;
+    Ok(serde_json::json!({
+        "payload_bytes": size,
+        "latency": {
+            "omni": omni_figures, "raw": raw_figures, "lost_omni": lost_a, "lost_raw": lost_b,
+            "ratio_p50": a50 / b50, "ratio_p99": a99 / b99,
+        },
+        "flood": {
+            "twists_hz": FLOOD_HZ, "updates_per_s": in_window.len() as f64 / window_s,
+            "link_utilisation_percent": utilisation, "older_than_a_previous": backlog,
+            "older_than_the_newest": stale, "updates": carried.len(),
+            "put_to_first_byte": first_byte, "put_to_last_byte": last_byte,
+        },
+    }))
 }

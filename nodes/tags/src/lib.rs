@@ -17,6 +17,7 @@
 
 /// The camera model lives with `robot.toml`, which configures it.
 pub use omni_mecanum::camera;
+pub mod bench;
 pub mod detect;
 pub mod draw;
 pub mod family;

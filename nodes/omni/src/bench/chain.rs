@@ -195,7 +195,7 @@ fn sizes() -> (usize, usize, usize) {
     (encode(&wheels).len(), encode(&pose).len(), encode(&twist).len())
 }
 
-fn free_port() -> Result<u16> {
+pub(super) fn free_port() -> Result<u16> {
     let l = std::net::TcpListener::bind("127.0.0.1:0").context("no free port on loopback")?;
     Ok(l.local_addr()?.port())
 }
@@ -303,7 +303,7 @@ async fn listen(
 
 /// A goal 1 km ahead for each robot, re-sent at 2 Hz (as the planner does), so every
 /// controller drives all the time and the loop runs at the wheel-state rate.
-async fn drive_far(session: &zenoh::Session, robots: &[RobotName]) {
+pub(super) async fn drive_far(session: &zenoh::Session, robots: &[RobotName]) {
     for robot in robots {
         let goal = Goal {
             header: Header::default(),
@@ -402,7 +402,7 @@ async fn measure(file: LaunchFile, robots: Vec<RobotName>, seconds: f64) -> Resu
 }
 
 /// The demo's launch (`configs/launch/sim.toml`): its settings, and its nodes for `fleet`.
-fn sim_launch() -> Result<LaunchFile> {
+pub(super) fn sim_launch() -> Result<LaunchFile> {
     let origin = "<built-in configs/launch/sim.toml>";
     Ok(omni_mecanum::config::parse(origin, crate::run::demo::SIM_LAUNCH)?)
 }
