@@ -157,3 +157,38 @@ fn a_set_drives_from_the_next_step_is_recorded_and_written_back_and_a_bad_one_ch
     }
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// A router killed with -9 and started again: the controller's parameters answer again, a set
+/// takes, and the controller is the same process throughout.
+#[test]
+fn parameters_answer_again_after_a_router_restart() {
+    let mut stack = Stack::new("param-restart");
+    stack.node("controller", &[]);
+    let get = |stack: &Stack| param(stack, &["get", "controller.k_rho"]);
+    let deadline = Instant::now() + WAIT;
+    while get(&stack).0 != Some(0) {
+        assert!(Instant::now() < deadline, "the controller never answered: {:?}", get(&stack));
+    }
+    stack.kill_router();
+    let (code, _, err) = param(&stack, &["get", "controller.k_rho", "--wait", "0.5"]);
+    assert_ne!(code, Some(0), "answered with no router: {err}");
+    stack.start_router();
+    let back = Instant::now();
+    let deadline = back + WAIT;
+    loop {
+        let (code, out, err) = param(&stack, &["set", "controller.k_rho", "3"]);
+        if code == Some(0) {
+            assert!(out.contains("controller.gains.k_rho = 3.0 (was 4.0)"), "{out}");
+            break;
+        }
+        assert!(Instant::now() < deadline, "no set within {WAIT:?} of the restart: {err}");
+    }
+    eprintln!(
+        "parameters set again {:.2} s after the router came back",
+        back.elapsed().as_secs_f64()
+    );
+    let (code, out, _) = get(&stack);
+    assert_eq!(code, Some(0));
+    assert!(out.starts_with("controller.gains.k_rho  3.0"), "{out}");
+    assert!(stack.proc("controller").unwrap().is_running(), "the controller restarted or died");
+}

@@ -278,3 +278,68 @@ fn foxglove_parameters_are_the_nodes_runtime_parameters() {
     })
     .unwrap();
 }
+
+/// A router killed with -9 under `omni view` and started again: the same WebSocket client gets
+/// the simulator's samples again on its subscription, and the view is the same process.
+#[test]
+fn the_view_streams_again_after_a_router_restart() {
+    omni_runtime::block_on(async {
+        let mut stack = Stack::new("view-restart");
+        let port = free_port();
+        stack.node("simulator", &[]);
+        stack.node("view", &["--port", &port.to_string(), "--http-port", "0"]);
+        let mut socket = connect(port).await;
+        let truth_key = format!("omni/{}/sim/truth", stack.robot);
+        let truth = loop {
+            let Ok(msg) = next(&mut socket, "sim/truth advertised").await else { continue };
+            if msg["op"] == "advertise"
+                && let Some(c) = msg["channels"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .find(|c| c["topic"] == truth_key.as_str())
+            {
+                break c.clone();
+            }
+        };
+        let subscribe =
+            json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": truth["id"]}]});
+        socket.send(Message::Text(subscribe.to_string().into())).await.unwrap();
+        loop {
+            let got = tokio::time::timeout(Duration::from_secs(20), socket.next()).await;
+            let Ok(Some(Ok(got))) = got else {
+                let log = stack.proc("view").unwrap().log();
+                panic!("no sim/truth message within 20 s: {got:?}\nthe view:\n{log}");
+            };
+            if matches!(got, Message::Binary(_)) {
+                break;
+            }
+        }
+
+        stack.kill_router();
+        // Drain what was on its way, then nothing comes without a router.
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        while let Ok(Some(_)) = tokio::time::timeout(Duration::from_millis(50), socket.next()).await
+        {
+        }
+        stack.start_router();
+        let back = Instant::now();
+        loop {
+            let got = tokio::time::timeout(Duration::from_secs(20), socket.next()).await;
+            let Ok(Some(Ok(got))) = got else {
+                let log = stack.proc("view").unwrap().log();
+                panic!("nothing within 20 s of the router's restart: {got:?}\nthe view:\n{log}");
+            };
+            if let Message::Binary(frame) = got {
+                assert_eq!(u32::from_le_bytes(frame[1..5].try_into().unwrap()), 1);
+                break;
+            }
+        }
+        eprintln!(
+            "the view streamed again {:.2} s after the router came back",
+            back.elapsed().as_secs_f64()
+        );
+        assert!(stack.proc("view").unwrap().is_running(), "the view died");
+    })
+    .unwrap();
+}

@@ -2,8 +2,10 @@
 //! twist's put to its frames on the pty beside raw Zenoh between the same two processes. One
 //! implementation for both ways of running it:
 //!
-//!     omni bench hop
-//!     cargo bench -p omni-motor-bridge --bench link
+//! ```sh
+//! omni bench hop
+//! cargo bench -p omni-motor-bridge --bench link
+//! ```
 //!
 //! Two processes, Zenoh peers on loopback: this one (publisher, both emulated boards) and a
 //! child (this same binary re-run) holding the real bridge shell on pty A plus a raw Zenoh
