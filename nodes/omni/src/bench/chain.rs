@@ -317,6 +317,24 @@ pub(super) async fn drive_far(session: &zenoh::Session, robots: &[RobotName]) {
     }
 }
 
+/// Starts `file`'s processes (their errors on stderr, nothing else of their logs) and opens a
+/// session to its router.
+pub(super) async fn start(file: LaunchFile) -> Result<(launch::Launched, zenoh::Session)> {
+    let endpoint = file.settings.endpoint.clone();
+    let (logs, mut log_rx) = tokio::sync::mpsc::unbounded_channel::<String>();
+    tokio::spawn(async move {
+        while let Some(line) = log_rx.recv().await {
+            if line.contains("ERROR") || line.contains("] error:") {
+                eprintln!("{line}");
+            }
+        }
+    });
+    let launched = launch::start(file, logs).await.context("starting the processes")?;
+    let args = omni_runtime::ZenohArgs { connect: vec![endpoint], ..Default::default() };
+    let session = omni_runtime::session::open(&args).await?;
+    Ok((launched, session))
+}
+
 /// What the processes used over the window: the router's CPU and memory, and every other
 /// process's CPU summed (percent of one core; the machine has [`cores`] of them).
 #[derive(Debug, Clone)]
@@ -338,23 +356,9 @@ fn cores() -> usize {
 /// Runs `file`, waits out the warm-up while driving, measures for `seconds` (with the
 /// processes' CPU and memory over the same window), stops everything.
 async fn measure(file: LaunchFile, robots: Vec<RobotName>, seconds: f64) -> Result<(Probe, Usage)> {
-    let endpoint = file.settings.endpoint.clone();
-    let (logs, mut log_rx) = tokio::sync::mpsc::unbounded_channel::<String>();
-    tokio::spawn(async move {
-        while let Some(line) = log_rx.recv().await {
-            if line.contains("ERROR") || line.contains("] error:") {
-                eprintln!("{line}");
-            }
-        }
-    });
-    let launched = launch::start(file, logs).await.context("starting the processes")?;
+    let (launched, session) = start(file).await?;
     let mut pids = launched.pids();
     pids.push((PROBE.into(), std::process::id()));
-    let session = omni_runtime::session::open(&omni_runtime::ZenohArgs {
-        connect: vec![endpoint],
-        ..Default::default()
-    })
-    .await?;
     let probe = Arc::new(Mutex::new(Probe::default()));
     let started = Instant::now();
     let _subs = listen(&session, probe.clone(), started).await?;

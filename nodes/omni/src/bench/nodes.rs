@@ -9,12 +9,11 @@
 
 use std::time::Duration;
 
-use anyhow::{Context as _, Result, anyhow};
+use anyhow::{Result, anyhow};
 use omni_protocol::RobotName;
 use serde_json::json;
 
-use super::chain::{drive_far, free_port, sim_launch};
-use crate::run::launch;
+use super::chain::{drive_far, free_port, sim_launch, start};
 use crate::run::proc_stats::{self, ProcessStats};
 
 #[derive(Debug, clap::Args)]
@@ -37,24 +36,10 @@ pub fn run(args: Args) -> Result<()> {
     file.processes.retain(|p| p.name != "planner");
     file.settings.robot = robot.to_string();
     file.settings.endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
-    let endpoint = file.settings.endpoint.clone();
     let seconds = args.seconds;
     let (parked, driving) = omni_runtime::block_on(async move {
-        let (logs, mut log_rx) = tokio::sync::mpsc::unbounded_channel::<String>();
-        tokio::spawn(async move {
-            while let Some(line) = log_rx.recv().await {
-                if line.contains("ERROR") || line.contains("] error:") {
-                    eprintln!("{line}");
-                }
-            }
-        });
-        let launched = launch::start(file, logs).await.context("starting the stack")?;
+        let (launched, session) = start(file).await?;
         let pids = launched.pids();
-        let session = omni_runtime::session::open(&omni_runtime::ZenohArgs {
-            connect: vec![endpoint],
-            ..Default::default()
-        })
-        .await?;
         let result = std::sync::Arc::new(std::sync::Mutex::new(None));
         let done = result.clone();
         let measuring = async move {
