@@ -181,3 +181,41 @@ impl LinkPacer {
         self.busy_until_s = f64::NEG_INFINITY;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use omni_mecanum::params::{ParamTable, parse_value};
+
+    use super::*;
+
+    fn table() -> ParamTable<BridgeParams> {
+        let params = BridgeParams::new(&BridgeConfig::default(), &RobotConfig::seed());
+        ParamTable::new("motor-bridge", params, BridgeParams::read_only())
+    }
+
+    #[test]
+    fn the_keepalive_and_the_periods_are_set_the_safety_limits_never() {
+        let mut t = table();
+        assert_eq!(t.set("keepalive_s", parse_value("0.2")).unwrap().previous, 0.1);
+        let mut config = BridgeConfig::default();
+        t.config().apply_to(&mut config);
+        assert_eq!(config.keepalive_s, Some(0.2));
+        // 0: never, as the command line's --keepalive-ms 0.
+        t.set("keepalive_s", parse_value("0")).unwrap();
+        t.config().apply_to(&mut config);
+        assert_eq!(config.keepalive_s, None);
+        for (name, value, why) in [
+            ("keepalive_s", "0.001", "must be 0.01 to 10 s, got 0.001 (or 0: never)"),
+            ("idle_state_period_s", "0.001", "no faster than state_period_s"),
+            ("state_period_s", "-1", "must be 0.005 to 1 s"),
+        ] {
+            let err = t.set(name, parse_value(value)).unwrap_err().to_string();
+            assert!(err.contains(why), "{name} = {value}: {err}");
+        }
+        for name in ["safety.command_timeout_s", "max_speed_m_s", "sources.teleop.priority"] {
+            let err = t.set(name, parse_value("100")).unwrap_err().to_string();
+            assert!(err.contains("read-only at runtime"), "{name}: {err}");
+        }
+        assert_eq!(t.config().safety, RobotConfig::seed().safety);
+    }
+}
