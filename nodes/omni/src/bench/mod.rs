@@ -4,6 +4,7 @@
 //!
 //! * `hop`: one hop, a twist to its frames on the pty, through the real bridge
 //!   ([`omni_motor_bridge::link_bench`], also `cargo bench -p omni-motor-bridge --bench link`).
+//! * [`deadman`]: how late the bridge's deadman zeroes the motors.
 //! * [`nodes`]: each node process's memory and CPU, parked and driving.
 //! * `tags`: seeing the tags, accuracy and cost ([`omni_tags::bench`]).
 //! * [`sim`]: lockstep steps per second against the seed's own simulation algorithm.
@@ -11,6 +12,7 @@
 //!   (`fleet`), against raw Zenoh relays of the same sizes through the same router.
 
 pub mod chain;
+pub mod deadman;
 pub mod nodes;
 pub mod sim;
 pub mod stats;
@@ -35,6 +37,8 @@ pub enum Command {
     /// N robots' loops on one router: per-robot loop latency, messages/s, router CPU and RSS,
     /// lost samples, for each N.
     Fleet(chain::FleetArgs),
+    /// How late the motor bridge's deadman zeroes the motors after the commands stop.
+    Deadman(deadman::Args),
     /// What each node process costs, parked and driving: resident memory and CPU.
     Nodes(nodes::Args),
     /// Lockstep steps per second against the seed's own simulation algorithm.
@@ -60,6 +64,7 @@ pub fn run(args: Args) -> Result<()> {
         Command::Hop(a) => omni_motor_bridge::link_bench::run(&["bench", "hop"], a.json),
         Command::Loop(a) => chain::run_loop(a),
         Command::Fleet(a) => chain::run_fleet(a),
+        Command::Deadman(a) => deadman::run(a),
         Command::Nodes(a) => nodes::run(a),
         Command::Sim(a) => sim::run(a),
         Command::Tags => omni_tags::bench::run().map_err(|e| anyhow::anyhow!("{e}")),
