@@ -10,7 +10,11 @@ use omni_tests::{free_port, run, unique_robot, workspace};
 /// `omni demo` on the short course with `extra` flags: its exit code, stdout and stderr, and
 /// the plot it wrote (SVG; empty when none).
 fn demo(prefix: &str, extra: &[&str]) -> (Option<i32>, String, String, String) {
-    let robot = unique_robot(prefix);
+    demo_as(&unique_robot(prefix), extra)
+}
+
+/// [`demo`] as robot `robot` (with `--robots`, the robots' names' prefix).
+fn demo_as(robot: &str, extra: &[&str]) -> (Option<i32>, String, String, String) {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let plot = workspace().join("target").join("omni-tests").join(format!("{robot}.svg"));
     std::fs::create_dir_all(plot.parent().unwrap()).unwrap();
@@ -22,11 +26,11 @@ fn demo(prefix: &str, extra: &[&str]) -> (Option<i32>, String, String, String) {
         "--plot",
         plot.to_str().unwrap(),
         "--robot",
-        &robot,
+        robot,
         "--connect",
         &endpoint,
     ];
-    let (code, out, err) = run(&[&base[..], extra].concat(), Duration::from_secs(120));
+    let (code, out, err) = run(&[&base[..], extra].concat(), Duration::from_secs(180));
     let svg = std::fs::read_to_string(&plot).unwrap_or_default();
     let _ = std::fs::remove_file(&plot);
     (code, out, err, svg)
@@ -77,25 +81,7 @@ fn with_a_map_the_demo_plot_draws_the_tags_the_camera_and_the_covariance() {
 #[test]
 fn three_robots_share_one_router_and_each_finishes_its_own_course() {
     let prefix = unique_robot("fleet").replace('-', "_");
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let plot = workspace().join("target").join("omni-tests").join(format!("{prefix}.svg"));
-    std::fs::create_dir_all(plot.parent().unwrap()).unwrap();
-    let args = [
-        "demo",
-        "--robots",
-        "3",
-        "--json",
-        "--no-record",
-        "--course",
-        "tests/data/short-course.toml",
-        "--plot",
-        plot.to_str().unwrap(),
-        "--robot",
-        &prefix,
-        "--connect",
-        &endpoint,
-    ];
-    let (code, out, err) = run(&args, Duration::from_secs(180));
+    let (code, out, err, svg) = demo_as(&prefix, &["--robots", "3", "--json"]);
     assert_eq!(code, Some(0), "omni demo --robots 3 failed:\n{out}\n{err}");
     let v: serde_json::Value = serde_json::from_str(out.trim()).expect("one JSON object");
     let robots = v["robots"].as_array().expect("one entry per robot");
@@ -110,7 +96,5 @@ fn three_robots_share_one_router_and_each_finishes_its_own_course() {
     // Shifted apart: no two robots were sent to the same place (exit 0: every one finished).
     assert_ne!(first_goals[0], first_goals[1]);
     assert_ne!(first_goals[1], first_goals[2]);
-    let svg = std::fs::read_to_string(&plot).unwrap_or_default();
     assert!(svg.contains("3 robots"), "the plot's title names the fleet");
-    let _ = std::fs::remove_file(&plot);
 }
